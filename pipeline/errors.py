@@ -1,0 +1,36 @@
+"""The project's exceptions. Every message names the file (or object) and the fault in one line."""
+
+from __future__ import annotations
+
+
+class SitcostError(Exception):
+    """Base class of every error this package raises on purpose."""
+
+
+class WorldSpecError(SitcostError):
+    """A world spec file is malformed or inconsistent."""
+
+
+class RecipeError(SitcostError):
+    """A dataset recipe is malformed."""
+
+
+class TraceError(SitcostError):
+    """An MCAP trace cannot be read or interpreted (corrupt, truncated, foreign, wrong schema)."""
+
+    def __init__(self, path: object, fault: str) -> None:
+        self.path = str(path)
+        self.fault = fault
+        super().__init__(f"{self.path}: {fault}")
+
+
+class SchemaError(SitcostError):
+    """A table or message does not match its declared schema."""
+
+
+class LookupFileError(SitcostError):
+    """A cost lookup file is missing, corrupt or of the wrong shape."""
+
+
+class QueryRefused(SitcostError):
+    """An ad hoc SQL statement would write, or read outside the data folders."""
