@@ -69,6 +69,11 @@ class DataPaths:
         return self.root / "rejects"
 
     @property
+    def worlds(self) -> Path:
+        """World spec texts attached to traces, stored by world hash."""
+        return self.root / "worlds"
+
+    @property
     def manifests(self) -> Path:
         return self.root / "manifests"
 

@@ -9,6 +9,7 @@ sonar features (left, front, right), each 0 wall / 1 opening / 2 door, coded lef
 from __future__ import annotations
 
 import hashlib
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,21 +111,21 @@ def _compile(world: World, noise: Noise) -> Model:
         arc = world.arcs[aid]
         u, v = world.nodes[arc.u], world.nodes[arc.v]
         chain = [index[(u.x, u.y)]]
-        for c in interior_cells(u, v):
-            index[c] = len(xy)
-            xy.append(c)
+        for cxy_ in interior_cells(u, v):
+            index[cxy_] = len(xy)
+            xy.append(cxy_)
             cell_node.append(-1)
             cell_arc.append(aid)
-            chain.append(index[c])
+            chain.append(index[cxy_])
         chain.append(index[(v.x, v.y)])
-        links.extend((a, b, aid) for a, b in zip(chain, chain[1:], strict=False))
+        links.extend((a, b, aid) for a, b in itertools.pairwise(chain))
     cxy = np.array(xy, dtype=np.int64)
     n_cells = len(xy)
     nbr = np.full((n_cells, 4), -1, dtype=np.int64)
     nbr_arc = np.full((n_cells, 4), -1, dtype=np.int64)
     for a, b, aid in links:
         d = cxy[b] - cxy[a]
-        h = int(np.flatnonzero((DIRS == d).all(axis=1))[0])
+        h = int(np.flatnonzero((d == DIRS).all(axis=1))[0])
         nbr[a, h], nbr_arc[a, h] = b, aid
         nbr[b, (h + 2) % 4], nbr_arc[b, (h + 2) % 4] = a, aid
 

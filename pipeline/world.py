@@ -236,7 +236,7 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
     )
     t = raw["tasks"]
     tasks = Tasks(str(t["kind"]), tuple(str(s) for s in t["stops"]),
-                  tuple(t.get("legs", [1, 1])))  # type: ignore[arg-type]
+                  tuple(t.get("legs", [1, 1])))
     if tasks.kind not in ("tour", "random"):
         raise WorldSpecError(f"{origin}: tasks.kind must be tour or random")
     for s in tasks.stops:
@@ -246,7 +246,7 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
     adv = tuple(float(p) for p in nz.get("advance", [0.1, 0.8, 0.1]))
     if len(adv) != 3 or abs(sum(adv) - 1.0) > 1e-9:
         raise WorldSpecError(f"{origin}: noise.advance must be 3 probabilities summing to 1")
-    noise = Noise(float(nz.get("sensor_false", 0.05)), adv, float(nz.get("turn_fail", 0.05)))  # type: ignore[arg-type]
+    noise = Noise(float(nz.get("sensor_false", 0.05)), adv, float(nz.get("turn_fail", 0.05)))
     rb = raw.get("robot", {}) or {}
     speed = rb.get("speed_cm_s", [30.0, 40.0])
     robot = Robot((float(speed[0]), float(speed[1])), float(rb.get("turn_s", 3.0)),
