@@ -1,0 +1,289 @@
+"""Stage 3, traversals: Markov state paths -> planner arc-traversal events.
+
+Each consecutive pair of states is expanded to elementary moves between adjacent cells; a move
+lies on exactly one arc (the transition pins down the arc even where a node cell belongs to
+several). Time at a node cell, which belongs to every arc that meets there, is split between the
+arc left and the arc entered in proportion to their expected traversal times. Visits that leave a
+node and come back to it within a leg (a missed turn, a dead end) are detours, charged by the
+blame policy. The same traversal found by several Viterbi paths becomes one event with a support.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from enum import StrEnum
+
+import numpy as np
+import polars as pl
+import scipy.sparse as sp
+from scipy.sparse.csgraph import shortest_path
+
+from pipeline.pomdp import Model
+
+MIN_OVERLAP = 0.5  # intersection over union of step intervals for two paths' traversals to agree
+
+
+class Blame(StrEnum):
+    """Who pays for a detour (paper section 3.3)."""
+
+    PAST = "past"  # the arc before the detour
+    NEXT = "next"  # the arc after it, as reached from the detour
+    CONNECTION = "connection"  # the arc after it, as reached from the arc before (default)
+    DIVERGENCE = "divergence"  # nobody: a separate recovery-cost event
+
+
+@dataclass
+class Visit:
+    """One stay on one arc between two node passes."""
+
+    arc: int
+    u: int  # node index where it entered, -1 if it started inside the arc
+    v: int  # node index where it left, -1 if it ended inside the arc
+    entry_step: int
+    exit_step: int
+    time_s: float
+
+
+@dataclass
+class Traversal:
+    """A complete traversal (or a recovery) with its time; features are added later."""
+
+    kind: str
+    arc: int
+    entry_step: int
+    exit_step: int
+    time_s: float
+    prior_arc: int
+    blame: str
+
+
+class CellRoutes:
+    """Shortest cell paths between cells, for expanding jumps (e.g. naive argmax paths)."""
+
+    def __init__(self, model: Model) -> None:
+        rows, cols = np.nonzero(model.nbr >= 0)
+        dst = model.nbr[rows, cols]
+        n = model.n_cells
+        self._graph = sp.csr_matrix((np.ones(rows.size), (rows, dst)), shape=(n, n))
+        self._pred: dict[int, np.ndarray] = {}
+        self.nbr = model.nbr
+
+    def route(self, a: int, b: int) -> list[int]:
+        """Cells from a to b inclusive along a shortest path ([a] if equal, [] if unreachable)."""
+        if a == b:
+            return [a]
+        for h in range(4):  # the common cases: adjacent, or two cells ahead
+            n1 = self.nbr[a, h]
+            if n1 == b:
+                return [a, b]
+            if n1 >= 0 and self.nbr[n1, h] == b:
+                return [a, int(n1), b]
+        if a not in self._pred:
+            _, pred = shortest_path(self._graph, indices=a, return_predecessors=True,
+                                    unweighted=True)
+            self._pred[a] = pred
+        pred = self._pred[a]
+        if pred[b] < 0:
+            return []
+        out = [b]
+        while out[-1] != a:
+            out.append(int(pred[out[-1]]))
+        return out[::-1]
+
+
+def visits(model: Model, routes: CellRoutes, states: np.ndarray, dt_s: np.ndarray,
+           speed_cm_s: np.ndarray) -> list[Visit]:
+    """The arc visits of a state path (one state per step), with the time spent on each, s."""
+    cells = np.asarray(states) // 4
+    out: list[Visit] = []
+    cur: Visit | None = None
+    pending_node_time = 0.0  # dwell at a node cell, shared between the visits around it
+    pending_prev: Visit | None = None  # the visit that ended at that node
+
+    def expected(arc: int, step: int) -> float:
+        return model.world.arcs[arc].length * 100.0 / max(float(speed_cm_s[step]), 1e-6)
+
+    def open_visit(arc: int, u: int, step: int) -> Visit:
+        nonlocal pending_node_time, pending_prev
+        v = Visit(arc, u, -1, step, step, 0.0)
+        if pending_node_time > 0:
+            if pending_prev is None:
+                v.time_s += pending_node_time
+            else:
+                e_prev, e_next = expected(pending_prev.arc, step), expected(arc, step)
+                share = e_next / (e_prev + e_next)
+                v.time_s += pending_node_time * share
+                pending_prev.time_s += pending_node_time * (1.0 - share)
+        pending_node_time, pending_prev = 0.0, None
+        return v
+
+    for k in range(1, cells.size):
+        a, b = int(cells[k - 1]), int(cells[k])
+        dt = float(dt_s[k])
+        if a == b:
+            if model.cell_node[b] >= 0:
+                pending_node_time += dt
+            elif cur is not None:
+                cur.time_s += dt
+                cur.exit_step = k
+            else:
+                cur = Visit(int(model.cell_arc[b]), -1, -1, k, k, dt)
+            continue
+        path = routes.route(a, b)
+        if len(path) < 2:
+            cur, pending_prev, pending_node_time = None, None, 0.0  # unreachable: break off
+            continue
+        share = dt / (len(path) - 1)
+        for c1, c2 in itertools.pairwise(path):
+            arc = model.arc_between(c1, c2)
+            n1, n2 = int(model.cell_node[c1]), int(model.cell_node[c2])
+            if n1 >= 0 or cur is None or cur.arc != arc:
+                if cur is not None and cur.v < 0 and cur not in out:
+                    out.append(cur)  # ended inside an arc (a jump): kept as partial
+                cur = open_visit(arc, n1, k)
+            cur.time_s += share
+            cur.exit_step = k
+            if n2 >= 0:
+                cur.v = n2
+                out.append(cur)
+                pending_prev, cur = cur, None
+    if cur is not None:
+        out.append(cur)
+    return out
+
+
+def traversals(model: Model, path_visits: list[Visit], legs: np.ndarray,
+               blame: Blame = Blame.CONNECTION) -> list[Traversal]:
+    """Complete traversals after detours are charged by the blame policy.
+
+    Within a leg, visits that leave a node and return to it form a detour (loop erasure).
+    """
+    result: list[Traversal] = []
+    prior = -1
+    by_leg: dict[int, list[Visit]] = {}
+    for v in path_visits:
+        by_leg.setdefault(int(legs[v.entry_step]), []).append(v)
+    for leg in sorted(by_leg):
+        kept: list[tuple[Visit, float, int]] = []  # visit, extra detour time, detour last arc
+        stack: list[int] = []  # node at which each kept visit ends (for loop erasure)
+        start_node = -1
+        extra, extra_last = 0.0, -1
+        for v in by_leg[leg]:
+            if v.u < 0 or v.v < 0:
+                continue  # partial visit at the ends of the path
+            if not kept and start_node < 0:
+                start_node = v.u
+            nodes = [start_node, *stack]
+            if v.v in nodes:  # back at a node already passed: everything since is a detour
+                j = len(nodes) - 1 - nodes[::-1].index(v.v)
+                undone = kept[j:]
+                loop = v.time_s + sum(t.time_s + x for t, x, _ in undone)
+                del kept[j:], stack[j:]
+                extra += loop
+                extra_last = v.arc
+                continue
+            if extra > 0:
+                kept.append((v, extra, extra_last))
+                extra = 0.0
+            else:
+                kept.append((v, 0.0, -1))
+            stack.append(v.v)
+        for i, (v, detour, detour_last) in enumerate(kept):
+            before = kept[i - 1][0].arc if i > 0 else prior
+            time_s, this_prior, how = v.time_s, before, "none"
+            if detour > 0:
+                how = blame.value
+                if blame is Blame.PAST and i > 0:
+                    prev = result[-1]
+                    prev.time_s += detour
+                    prev.blame = how
+                elif blame is Blame.NEXT:
+                    time_s += detour
+                    this_prior = detour_last
+                elif blame is Blame.CONNECTION or (blame is Blame.PAST and i == 0):
+                    time_s += detour
+                elif blame is Blame.DIVERGENCE:
+                    result.append(Traversal("recovery", before if before >= 0 else v.arc,
+                                            v.entry_step, v.entry_step, detour, before, how))
+            result.append(Traversal("traversal", v.arc, v.entry_step, v.exit_step, time_s,
+                                    this_prior, how if how != "past" else "none"))
+        if kept:
+            prior = kept[-1][0].arc
+    return result
+
+
+def path_traversals(model: Model, routes: CellRoutes, states: np.ndarray, steps: pl.DataFrame,
+                    blame: Blame = Blame.CONNECTION) -> list[Traversal]:
+    """Traversals of one state path covering steps 0..len(states)-1."""
+    n = len(states)
+    dt = steps["dt_s"].to_numpy()[:n]
+    speed = steps["commanded_speed_cm_s"].to_numpy()[:n]
+    legs = steps["leg"].to_numpy()[:n]
+    return traversals(model, visits(model, routes, states, dt, speed), legs, blame)
+
+
+def merge_paths(found: list[tuple[int, float, list[Traversal]]]) -> list[tuple[Traversal, int]]:
+    """One event per traversal found by several paths, with its support (number of paths).
+
+    ``found`` holds (path id, end probability, traversals) per path. Two paths' traversals of
+    the same arc agree when their step intervals overlap by at least MIN_OVERLAP (IoU); the
+    event keeps the traversal of the most confident path (highest end probability, then latest).
+    """
+    order = sorted(found, key=lambda f: (-f[1], -f[0]))
+    events: list[tuple[Traversal, set[int]]] = []
+    index: dict[tuple[str, int], list[int]] = {}
+    for pid, _, trs in order:
+        for t in trs:
+            slot = index.setdefault((t.kind, t.arc), [])
+            for e in slot:
+                rep, support = events[e]
+                if pid not in support and _iou(rep, t) >= MIN_OVERLAP:
+                    support.add(pid)
+                    break
+            else:
+                slot.append(len(events))
+                events.append((t, {pid}))
+    out = [(t, len(s)) for t, s in events]
+    out.sort(key=lambda e: (e[0].entry_step, e[0].exit_step, e[0].arc, e[0].kind))
+    return out
+
+
+def _iou(a: Traversal, b: Traversal) -> float:
+    lo, hi = max(a.entry_step, b.entry_step), min(a.exit_step, b.exit_step)
+    inter = max(0, hi - lo + 1)
+    union = (a.exit_step - a.entry_step + 1) + (b.exit_step - b.entry_step + 1) - inter
+    return inter / union if union else 0.0
+
+
+def events_table(model: Model, steps: pl.DataFrame,
+                 merged: list[tuple[Traversal, int]]) -> pl.DataFrame:
+    """The events table of one trace (schema ``events``), features averaged over each traversal."""
+    t_ns = steps["t_ns"].to_numpy()
+    speed = steps["commanded_speed_cm_s"].to_numpy()
+    goal = steps["goal"].to_list()
+    rows: dict[str, list[object]] = {k: [] for k in (
+        "event", "kind", "arc", "weight", "entry_step", "exit_step", "entry_ns", "exit_ns",
+        "duration_s", "ct_s", "speed_cm_s", "prior_arc", "goal", "year", "month", "date",
+        "day_of_week", "support", "blame")}
+    for i, (t, support) in enumerate(merged):
+        lo, hi = t.entry_step, t.exit_step
+        entry_ns = int(t_ns[max(lo - 1, 0)])
+        exit_ns = int(t_ns[hi])
+        mid = datetime.fromtimestamp((entry_ns + exit_ns) / 2e9, tz=UTC)
+        v = float(np.mean(speed[lo : hi + 1]))
+        length = model.world.arcs[t.arc].length
+        expected = length * 100.0 / max(v, 1e-6)
+        for k, val in (
+            ("event", i), ("kind", t.kind), ("arc", t.arc), ("weight", t.time_s / expected),
+            ("entry_step", lo), ("exit_step", hi), ("entry_ns", entry_ns), ("exit_ns", exit_ns),
+            ("duration_s", t.time_s),
+            ("ct_s", mid.hour * 3600 + mid.minute * 60 + mid.second), ("speed_cm_s", v),
+            ("prior_arc", t.prior_arc), ("goal", goal[lo]), ("year", mid.year),
+            ("month", mid.month), ("date", mid.day), ("day_of_week", (mid.weekday() + 1) % 7),
+            ("support", support), ("blame", t.blame),
+        ):
+            rows[k].append(val)
+    return pl.DataFrame(rows, schema_overrides={"kind": pl.String, "goal": pl.String,
+                                                "blame": pl.String})
