@@ -34,3 +34,7 @@ class LookupFileError(SitcostError):
 
 class QueryRefused(SitcostError):
     """An ad hoc SQL statement would write, or read outside the data folders."""
+
+
+class GridMapError(SitcostError):
+    """A grid map or scenario file (or a map spec) is malformed."""

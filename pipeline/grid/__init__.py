@@ -1,0 +1,1 @@
+"""The stochastic grid testbed: maps, the environment, planners (A*, SA*), the protocol."""

@@ -1,0 +1,238 @@
+"""The A* kernel of the grid planners: 4-connected, Manhattan heuristic, unit costs, in numba.
+
+Nodes are flat cell indices ``r * W + c``. All work arrays are allocated once per map
+(``SearchBuffers``) and reused: a generation stamp marks which entries belong to the current
+search, so nothing is cleared between searches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.grid.env import DOWN, LEFT, RIGHT, UP, WAIT
+
+EXPANSION_CAP = 10_000
+
+
+@dataclass
+class SearchBuffers:
+    """Reusable arrays of one map: per-cell g, parent and stamps (N,), a binary heap."""
+
+    g: NDArray[np.int32]
+    parent: NDArray[np.int32]
+    seen: NDArray[np.int32]
+    closed: NDArray[np.int32]
+    heap_key: NDArray[np.int64]
+    heap_node: NDArray[np.int32]
+    stamp: NDArray[np.int32]  # (1,), the current generation
+
+
+def search_buffers(height: int, width: int, cap: int = EXPANSION_CAP) -> SearchBuffers:
+    """Buffers for searches on an H x W map with at most ``cap`` expansions."""
+    n = height * width
+    heap = 4 * min(cap, n) + 8  # each expansion pushes at most 4 entries (lazy deletion)
+    return SearchBuffers(
+        g=np.zeros(n, np.int32),
+        parent=np.zeros(n, np.int32),
+        seen=np.zeros(n, np.int32),
+        closed=np.zeros(n, np.int32),
+        heap_key=np.zeros(heap, np.int64),
+        heap_node=np.zeros(heap, np.int32),
+        stamp=np.zeros(1, np.int32),
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _push(key: NDArray[np.int64], node: NDArray[np.int32], size: int, k: int, v: int) -> int:
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if key[p] <= k:
+            break
+        key[i] = key[p]
+        node[i] = node[p]
+        i = p
+    key[i] = k
+    node[i] = v
+    return size + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _pop(key: NDArray[np.int64], node: NDArray[np.int32], size: int) -> tuple[int, int]:
+    """Remove the root; returns (its node, new size)."""
+    top = node[0]
+    size -= 1
+    k = key[size]
+    v = node[size]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and key[c + 1] < key[c]:
+            c += 1
+        if key[c] >= k:
+            break
+        key[i] = key[c]
+        node[i] = node[c]
+        i = c
+    key[i] = k
+    node[i] = v
+    return top, size
+
+
+@numba.njit(cache=True)
+def astar(
+    blocked: NDArray[np.uint8],
+    start: int,
+    goal: int,
+    cap: int,
+    g: NDArray[np.int32],
+    parent: NDArray[np.int32],
+    seen: NDArray[np.int32],
+    closed: NDArray[np.int32],
+    heap_key: NDArray[np.int64],
+    heap_node: NDArray[np.int32],
+    stamp: NDArray[np.int32],
+) -> tuple[int, int, int]:
+    """A* from ``start`` to ``goal`` on ``blocked`` (H, W) (nonzero = blocked; start exempt).
+
+    Returns (action, expansions, path length): the first action of an optimal path, or, when
+    the goal is not reached within ``cap`` expansions or the open list empties, the first action
+    towards the expanded node of least heuristic (first expanded among ties), WAIT if that is
+    the start; path length -1 then. Ties in f are broken towards smaller h (deeper nodes).
+    """
+    h_, w = blocked.shape
+    if start == goal:
+        return WAIT, 0, 0
+    stamp[0] += 1
+    gen = stamp[0]
+    gr = goal // w
+    gc = goal % w
+    sr = start // w
+    sc = start % w
+    h0 = abs(sr - gr) + abs(sc - gc)
+    g[start] = 0
+    parent[start] = start
+    seen[start] = gen
+    size = _push(heap_key, heap_node, 0, (np.int64(h0) << 32) | h0, start)
+    expansions = 0
+    best = start
+    best_h = h0
+    found = False
+    while size > 0 and expansions < cap:
+        u, size = _pop(heap_key, heap_node, size)
+        if closed[u] == gen:
+            continue
+        closed[u] = gen
+        expansions += 1
+        if u == goal:
+            found = True
+            break
+        ur = u // w
+        uc = u % w
+        hu = abs(ur - gr) + abs(uc - gc)
+        if hu < best_h:
+            best_h = hu
+            best = u
+        gu = g[u] + 1
+        for d in range(4):
+            if d == 0:
+                vr, vc = ur - 1, uc
+            elif d == 1:
+                vr, vc = ur + 1, uc
+            elif d == 2:
+                vr, vc = ur, uc - 1
+            else:
+                vr, vc = ur, uc + 1
+            if vr < 0 or vr >= h_ or vc < 0 or vc >= w:
+                continue
+            if blocked[vr, vc] != 0:
+                continue
+            v = vr * w + vc
+            if closed[v] == gen:
+                continue
+            if seen[v] == gen and g[v] <= gu:
+                continue
+            seen[v] = gen
+            g[v] = gu
+            parent[v] = u
+            hv = abs(vr - gr) + abs(vc - gc)
+            size = _push(heap_key, heap_node, size, (np.int64(gu + hv) << 32) | hv, v)
+    target = goal if found else best
+    length = g[goal] if found else -1
+    if target == start:
+        return WAIT, expansions, length
+    n = target
+    while parent[n] != start:
+        n = parent[n]
+    dr = n // w - sr
+    if dr == -1:
+        return UP, expansions, length
+    if dr == 1:
+        return DOWN, expansions, length
+    if n % w < sc:
+        return LEFT, expansions, length
+    return RIGHT, expansions, length
+
+
+@numba.njit(cache=True)
+def remember_blocked(memory: NDArray[np.uint8], window: NDArray[np.bool_], r: int, c: int) -> None:
+    """A*'s memory: every cell of the window (centred on (r, c)) seen blocked stays blocked."""
+    h, w = memory.shape
+    rad = window.shape[0] // 2
+    for i in range(window.shape[0]):
+        mr = r - rad + i
+        if mr < 0 or mr >= h:
+            continue
+        for j in range(window.shape[1]):
+            mc = c - rad + j
+            if 0 <= mc < w and window[i, j]:
+                memory[mr, mc] = 1
+
+
+@numba.njit(cache=True)
+def remember_stochastic(
+    memory: NDArray[np.uint8],
+    seen_free: NDArray[np.uint8],
+    tagged: NDArray[np.uint8],
+    window: NDArray[np.bool_],
+    r: int,
+    c: int,
+    pr: int,
+    pc: int,
+) -> None:
+    """SA*'s memory update for the window at (r, c), the previous window having been at (pr, pc).
+
+    Cells in view take their current status; a cell seen free before and blocked now is tagged
+    stochastic; tagged cells of the previous window that are out of view now are freed, on every
+    side of the window (pr < 0: no previous window).
+    """
+    h, w = memory.shape
+    rad = window.shape[0] // 2
+    for i in range(window.shape[0]):
+        mr = r - rad + i
+        if mr < 0 or mr >= h:
+            continue
+        for j in range(window.shape[1]):
+            mc = c - rad + j
+            if mc < 0 or mc >= w:
+                continue
+            if window[i, j]:
+                if seen_free[mr, mc]:
+                    tagged[mr, mc] = 1
+                memory[mr, mc] = 1
+            else:
+                seen_free[mr, mc] = 1
+                memory[mr, mc] = 0
+    if pr < 0:
+        return
+    for mr in range(max(pr - rad, 0), min(pr + rad + 1, h)):
+        for mc in range(max(pc - rad, 0), min(pc + rad + 1, w)):
+            out_of_view = abs(mr - r) > rad or abs(mc - c) > rad
+            if out_of_view and tagged[mr, mc]:
+                memory[mr, mc] = 0

@@ -1,0 +1,251 @@
+"""The ``grid`` command: list maps, run the benchmark protocol, print its summary, play one episode.
+
+``register(sub)`` adds ``grid`` to the project's CLI; ``python -m pipeline.grid.cli`` runs it alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import orjson
+
+from pipeline import paths
+from pipeline.errors import SitcostError
+from pipeline.grid.env import HORIZON, RADIUS, Instance
+from pipeline.grid.maps import SCALED_MAPS, GridMap, select_maps
+from pipeline.grid.planners import planner_names
+from pipeline.grid.protocol import run_episode, run_protocol, summary
+
+DEFAULT_OUT = paths.REPO / "data" / "grid" / "episodes.parquet"
+DEFAULT_REPORT = paths.REPORTS / "grid.json"
+DEFAULT_KS = "0,25,...,200"
+FORGETTING_RULE = "SA* frees tagged stochastic cells once out of view on every side of the window"
+
+
+def parse_int_list(text: str) -> list[int]:
+    """Integers from ``1,2,5``, ``0,25,...,200`` (an arithmetic progression) or ``0:200:25``."""
+    try:
+        if ":" in text:
+            a, b, *step = (int(v) for v in text.split(":"))
+            return list(range(a, b + 1, step[0] if step else 1))
+        parts = [p.strip() for p in text.split(",") if p.strip()]
+        if "..." in parts:
+            i = parts.index("...")
+            if i != 2 or len(parts) != 4:
+                raise ValueError(text)
+            a, b, c = int(parts[0]), int(parts[1]), int(parts[3])
+            return list(range(a, c + 1, b - a))
+        return [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected integers like 1,2,5 or 0,25,...,200 or 0:200:25"
+        ) from None
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds: a count ``20`` (seeds 0..19) or a list/range as ``parse_int_list``."""
+    if text.isdigit():
+        return list(range(int(text)))
+    return parse_int_list(text)
+
+
+def parse_names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in planner_names()]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown planner(s) {', '.join(unknown) or '(none)'}; registered: "
+            f"{', '.join(planner_names())}"
+        )
+    return names
+
+
+SUMMARY_COLUMNS = (
+    ("k", "K", "{:>4}"),
+    ("planner", "planner", "{:<8}"),
+    ("episodes", "n", "{:>5}"),
+    ("success_rate", "success", "{:>7.3f}"),
+    ("mean_steps", "steps", "{:>7.1f}"),
+    ("optimal_share", "optimal", "{:>7.3f}"),
+    ("decisions_per_s", "dec/s", "{:>8.0f}"),
+    ("decisions_per_s_total", "dec/s+env", "{:>9.0f}"),
+    ("expansions_per_decision", "exp/dec", "{:>7.1f}"),
+    ("versus", "versus", "{:<8}"),
+    ("fewer_share", "fewer", "{:>6.3f}"),
+    ("equal_share", "equal", "{:>6.3f}"),
+    ("more_share", "more", "{:>6.3f}"),
+    ("both_failed_share", "bothfail", "{:>8.3f}"),
+)
+
+
+def summary_text(rows: Sequence[dict[str, Any]]) -> str:
+    """The summary rows as a fixed-width text table."""
+    widths = [len(spec.format(0 if "f" in spec else "")) for _, _, spec in SUMMARY_COLUMNS]
+    head = "  ".join(t.rjust(w) for (_, t, _), w in zip(SUMMARY_COLUMNS, widths, strict=True))
+    lines = [head]
+    for r in rows:
+        cells = []
+        for (key, _, spec), w in zip(SUMMARY_COLUMNS, widths, strict=True):
+            v = r.get(key)
+            cells.append("-".rjust(w) if v is None else spec.format(v).rjust(w))
+        lines.append("  ".join(cells))
+    return "\n".join(lines)
+
+
+def write_json_atomic(path: Path, doc: dict[str, Any]) -> None:
+    """Write ``doc`` as indented JSON to ``path`` via a temporary file in the same folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(orjson.dumps(doc, option=orjson.OPT_INDENT_2) + b"\n")
+    os.replace(tmp, path)
+
+
+def command_line() -> str:
+    """This invocation as ``sitcost grid ...`` (also when run as ``python -m pipeline.grid.cli``)."""
+    argv = sys.argv[1:]
+    if "grid" in argv:
+        argv = argv[argv.index("grid") + 1 :]
+    return " ".join(["sitcost", "grid", *argv])
+
+
+def _maps(args: argparse.Namespace) -> list[GridMap]:
+    return select_maps(args.maps, Path(args.maps_file))
+
+
+def cmd_maps(args: argparse.Namespace) -> int:
+    for m in _maps(args):
+        h, w = m.shape
+        print(f"{m.name:<28} {h:>4} x {w:<4} density {m.density:.3f}")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    t0 = time.monotonic()
+    maps = _maps(args)
+    out = Path(args.out)
+    ran = run_protocol(
+        maps, args.seeds, args.k, args.planners, out, args.jobs, args.horizon, args.radius
+    )
+    elapsed = time.monotonic() - t0
+    rows = summary(out, args.planners)
+    print(summary_text(rows))
+    doc = {
+        "command": command_line(),
+        "maps": [m.name for m in maps],
+        "seeds": [min(args.seeds), max(args.seeds), len(args.seeds)],
+        "k": args.k,
+        "planners": args.planners,
+        "horizon": args.horizon,
+        "radius": args.radius,
+        "sastar_forgetting": FORGETTING_RULE,
+        "episodes_run_now": ran,
+        "elapsed_seconds_now": round(elapsed, 1),
+        "jobs": args.jobs,
+        "summary": rows,
+    }
+    if args.report:
+        write_json_atomic(Path(args.report), doc)
+        print(f"report: {args.report}", file=sys.stderr)
+    return 0
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    print(summary_text(summary(Path(args.out))))
+    return 0
+
+
+def cmd_episode(args: argparse.Namespace) -> int:
+    maps = {m.name: m for m in _maps(args)}
+    if args.map not in maps:
+        raise SitcostError(f"no map {args.map!r} among --maps {args.maps}")
+    row = run_episode(
+        Instance(maps[args.map], args.seed, args.k), args.planner, args.horizon, args.radius
+    )
+    print(orjson.dumps(row).decode())
+    return 0
+
+
+def _map_options(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument(
+        "--maps",
+        default=default,
+        help="test (the study's 28 test maps), all, a comma list of names, "
+        "random:<H>x<W>:<density>:<count>[:<seed>], or a folder of MovingAI .map files",
+    )
+    p.add_argument(
+        "--maps-file",
+        default=str(SCALED_MAPS),
+        help="YAML file of scaled maps (name -> rows of . and #) (default: %(default)s)",
+    )
+
+
+def _episode_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--horizon", type=int, default=HORIZON, help="T_max (default: %(default)s)")
+    p.add_argument(
+        "--radius", type=int, default=RADIUS, help="window radius R (default: %(default)s)"
+    )
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``grid`` command and its subcommands to a subparsers object."""
+    grid = sub.add_parser("grid", help="stochastic grid testbed", description=__doc__)
+    gsub = grid.add_subparsers(dest="grid_command", required=True)
+
+    p = gsub.add_parser("maps", help="list maps with size and density")
+    _map_options(p, "all")
+    p.set_defaults(func=cmd_maps)
+
+    p = gsub.add_parser(
+        "eval",
+        help="run the protocol maps x seeds x K x planners",
+        description="Run every missing episode (resumable), then print and save the summary.",
+    )
+    _map_options(p, "test")
+    p.add_argument("--seeds", type=parse_seeds, default=list(range(20)),
+                   help="a count N (seeds 0..N-1) or a list/range (default: 20)")  # fmt: skip
+    p.add_argument("--k", type=parse_int_list, default=parse_int_list(DEFAULT_KS),
+                   help=f"obstacle counts (default: {DEFAULT_KS})")  # fmt: skip
+    p.add_argument("--planners", type=parse_names, default=["astar", "sastar"],
+                   help="comma list of registered planners (default: astar,sastar)")  # fmt: skip
+    p.add_argument("--out", default=str(DEFAULT_OUT),
+                   help="folder of episode part files (default: %(default)s)")  # fmt: skip
+    p.add_argument("--report", default=str(DEFAULT_REPORT),
+                   help="summary JSON to write, '' for none (default: %(default)s)")  # fmt: skip
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    _episode_options(p)
+    p.set_defaults(func=cmd_eval)
+
+    p = gsub.add_parser("summary", help="print the summary table of existing results")
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="folder of episode part files")
+    p.set_defaults(func=cmd_summary)
+
+    p = gsub.add_parser("episode", help="play one episode and print its row as JSON")
+    _map_options(p, "test")
+    p.add_argument("--map", required=True, help="map name")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--k", type=int, default=100)
+    p.add_argument("--planner", default="sastar", choices=planner_names())
+    _episode_options(p)
+    p.set_defaults(func=cmd_episode)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``grid ...`` on its own (``python -m pipeline.grid.cli eval ...``)."""
+    parser = argparse.ArgumentParser(prog="sitcost")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["grid", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return int(args.func(args))
+    except SitcostError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,128 @@
+"""The planner interface of the grid testbed and its two reference planners, A* and SA*.
+
+A planner is made by name from the registry (``make_planner``), told the map's shape and the
+goal once per episode (``reset``), then given the observation of every step (``act``) and
+returns an action code (``pipeline.grid.env``: WAIT, UP, DOWN, LEFT, RIGHT). It keeps its own
+memory; ``expansions`` reports the search effort of its last decision (0 for planners that do
+not search).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+
+import numpy as np
+
+from pipeline.grid.astar import (
+    EXPANSION_CAP,
+    SearchBuffers,
+    astar,
+    remember_blocked,
+    remember_stochastic,
+    search_buffers,
+)
+from pipeline.grid.env import Cell, Observation
+
+PLANNERS: dict[str, Callable[[], Planner]] = {}
+
+
+class Planner(ABC):
+    """An agent's decision rule: one action per observation, with its own memory."""
+
+    name: str = ""
+    expansions: int = 0
+
+    @abstractmethod
+    def reset(self, shape: tuple[int, int], goal: Cell) -> None:
+        """Forget everything; a new episode on a map of ``shape`` (H, W) towards ``goal``."""
+
+    @abstractmethod
+    def act(self, obs: Observation) -> int:
+        """The action for observation ``obs``."""
+
+
+def register_planner(name: str) -> Callable[[type[Planner]], type[Planner]]:
+    """Class decorator: make the planner available as ``name`` (its no-argument constructor)."""
+
+    def add(cls: type[Planner]) -> type[Planner]:
+        if name in PLANNERS:
+            raise ValueError(f"planner {name!r} is registered twice")
+        cls.name = name
+        PLANNERS[name] = cls
+        return cls
+
+    return add
+
+
+def planner_names() -> list[str]:
+    """The registered planner names, in registration order."""
+    return list(PLANNERS)
+
+
+def make_planner(name: str) -> Planner:
+    """A fresh planner of the registered ``name``."""
+    try:
+        return PLANNERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown planner {name!r}; registered: {', '.join(PLANNERS)}") from None
+
+
+class MemoryAStar(Planner):
+    """Replans from scratch every step with capped A* on a memory map (unseen cells free)."""
+
+    cap: int = EXPANSION_CAP
+
+    def __init__(self) -> None:
+        self.memory = np.zeros((1, 1), np.uint8)
+        self.buffers: SearchBuffers = search_buffers(1, 1, self.cap)
+        self.goal_index = 0
+        self.expansions = 0
+
+    def reset(self, shape: tuple[int, int], goal: Cell) -> None:
+        if self.memory.shape != shape:
+            self.buffers = search_buffers(shape[0], shape[1], self.cap)
+        self.memory = np.zeros(shape, np.uint8)
+        self.goal_index = goal[0] * shape[1] + goal[1]
+        self.expansions = 0
+
+    @abstractmethod
+    def remember(self, obs: Observation) -> None:
+        """Fold the window of ``obs`` into ``self.memory``."""
+
+    def act(self, obs: Observation) -> int:
+        self.remember(obs)
+        b = self.buffers
+        r, c = obs.pos
+        action, self.expansions, _ = astar(
+            self.memory, r * self.memory.shape[1] + c, self.goal_index, self.cap,
+            b.g, b.parent, b.seen, b.closed, b.heap_key, b.heap_node, b.stamp,
+        )  # fmt: skip
+        return int(action)
+
+
+@register_planner("astar")
+class AStarPlanner(MemoryAStar):
+    """A*: every cell ever seen blocked stays blocked in memory."""
+
+    def remember(self, obs: Observation) -> None:
+        remember_blocked(self.memory, obs.window, obs.pos[0], obs.pos[1])
+
+
+@register_planner("sastar")
+class SAStarPlanner(MemoryAStar):
+    """SA*: cells in view take their current status; cells seen free then blocked are tagged
+    stochastic and count as free again once out of view (on every side of the window)."""
+
+    def reset(self, shape: tuple[int, int], goal: Cell) -> None:
+        super().reset(shape, goal)
+        self.seen_free = np.zeros(shape, np.uint8)
+        self.tagged = np.zeros(shape, np.uint8)
+        self.previous: Cell = (-1, -1)
+
+    def remember(self, obs: Observation) -> None:
+        r, c = obs.pos
+        remember_stochastic(
+            self.memory, self.seen_free, self.tagged, obs.window, r, c, *self.previous
+        )
+        self.previous = obs.pos

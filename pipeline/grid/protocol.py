@@ -1,0 +1,285 @@
+"""The benchmark protocol: maps x seeds x K x planners, one Parquet row per episode.
+
+Results go to a folder of part files (``<out>/part-*.parquet``), one per finished chunk of
+episodes, each written atomically by the parent process; a rerun skips every episode already
+in a part. Episode outcomes (success, steps, expansions) depend only on (map, seed, K,
+planner), never on ``jobs``; the timing columns are measurements and vary between runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing as mp
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import duckdb
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline import paths
+from pipeline.grid.astar import astar, search_buffers
+from pipeline.grid.env import HORIZON, RADIUS, GridEnv, Instance, Observation
+from pipeline.grid.maps import GridMap
+from pipeline.grid.planners import Planner, make_planner
+
+SUMMARY_SQL = paths.SQL / "grid_summary.sql"
+CHUNK_SEEDS = 25  # episodes per part file: small enough to lose little on interrupt
+
+EPISODE_SCHEMA = pa.schema(
+    [
+        ("map", pa.string()),
+        ("seed", pa.int64()),
+        ("k", pa.int32()),
+        ("planner", pa.string()),
+        ("success", pa.bool_()),
+        ("steps", pa.int32()),  # actions taken; the horizon when failed
+        ("shortest", pa.int32()),  # static shortest start-goal path length
+        ("failed_moves", pa.int32()),
+        ("expansions", pa.int64()),  # A* expansions summed over the episode's decisions
+        ("planner_seconds", pa.float64()),  # wall time inside the planner
+        ("env_seconds", pa.float64()),  # wall time inside env.step
+        ("decisions_per_s", pa.float64()),  # steps / planner_seconds
+        ("decisions_per_s_total", pa.float64()),  # steps / (planner + env seconds)
+    ]
+)
+
+StepObserver = Callable[[GridEnv, Observation, int, Planner], None]
+"""Called after every decision with the env (before its step), the observation acted on, the
+action and the planner; e.g. a trace writer."""
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Episodes of one map, K and planner over some seeds: the unit of work and of a part file."""
+
+    map: str
+    k: int
+    planner: str
+    seeds: tuple[int, ...]
+
+    def part_name(self) -> str:
+        digest = hashlib.sha1(repr(self.seeds).encode()).hexdigest()[:12]
+        return f"part-{self.map}-k{self.k}-{self.planner}-{digest}.parquet"
+
+
+def shortest_length(grid: GridMap, start: tuple[int, int], goal: tuple[int, int]) -> int:
+    """Length of a shortest 4-connected path on the static map (-1 if none)."""
+    h, w = grid.shape
+    b = search_buffers(h, w, h * w)
+    _, _, length = astar(
+        grid.blocked.astype(np.uint8), start[0] * w + start[1], goal[0] * w + goal[1], h * w,
+        b.g, b.parent, b.seen, b.closed, b.heap_key, b.heap_node, b.stamp,
+    )  # fmt: skip
+    return int(length)
+
+
+def run_episode(
+    instance: Instance,
+    planner_name: str,
+    horizon: int = HORIZON,
+    radius: int = RADIUS,
+    observer: StepObserver | None = None,
+) -> dict[str, Any]:
+    """Play one episode; its row of ``EPISODE_SCHEMA``."""
+    env = GridEnv(instance, horizon, radius)
+    planner = make_planner(planner_name)
+    planner.reset(env.shape, env.goal)
+    obs = env.reset()
+    clock = time.perf_counter
+    t_plan = t_env = 0.0
+    expansions = 0
+    while not env.done:
+        t0 = clock()
+        action = planner.act(obs)
+        t1 = clock()
+        expansions += planner.expansions
+        if observer is not None:
+            observer(env, obs, action, planner)
+        t2 = clock()
+        obs = env.step(action)
+        t3 = clock()
+        t_plan += t1 - t0
+        t_env += t3 - t2
+    if observer is not None:
+        observer(env, obs, -1, planner)
+    steps = env.t
+    return {
+        "map": instance.map.name,
+        "seed": instance.seed,
+        "k": instance.k,
+        "planner": planner_name,
+        "success": env.success,
+        "steps": steps,
+        "shortest": shortest_length(instance.map, env.start, env.goal),
+        "failed_moves": env.failed_moves,
+        "expansions": expansions,
+        "planner_seconds": t_plan,
+        "env_seconds": t_env,
+        "decisions_per_s": steps / t_plan if t_plan > 0 else 0.0,
+        "decisions_per_s_total": steps / (t_plan + t_env) if t_plan + t_env > 0 else 0.0,
+    }
+
+
+def plan_chunks(
+    maps: Sequence[GridMap],
+    seeds: Sequence[int],
+    ks: Sequence[int],
+    planners: Sequence[str],
+    done: set[tuple[str, int, int, str]],
+) -> list[Chunk]:
+    """The chunks of episodes not in ``done``, ordered K-major so early parts cover every K."""
+    chunks: list[Chunk] = []
+    for k in ks:
+        for m in maps:
+            for p in planners:
+                todo = [s for s in seeds if (m.name, s, k, p) not in done]
+                for i in range(0, len(todo), CHUNK_SEEDS):
+                    chunks.append(Chunk(m.name, k, p, tuple(todo[i : i + CHUNK_SEEDS])))
+    return chunks
+
+
+def finished_episodes(out: Path) -> set[tuple[str, int, int, str]]:
+    """(map, seed, k, planner) of every episode already in the part files of ``out``."""
+    if not out.is_dir() or not any(out.glob("part-*.parquet")):
+        return set()
+    table = pq.read_table(
+        [str(p) for p in sorted(out.glob("part-*.parquet"))],
+        columns=["map", "seed", "k", "planner"],
+    )
+    cols = [table.column(c).to_pylist() for c in ("map", "seed", "k", "planner")]
+    return set(zip(*cols, strict=True))
+
+
+def write_part(out: Path, chunk: Chunk, rows: list[dict[str, Any]]) -> Path:
+    """Write one chunk's rows as a zstd Parquet part, atomically."""
+    out.mkdir(parents=True, exist_ok=True)
+    final = out / chunk.part_name()
+    tmp = out / f".{final.name}.tmp-{os.getpid()}"
+    table = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
+    pq.write_table(table, tmp, compression="zstd")
+    os.replace(tmp, final)
+    return final
+
+
+_WORKER_MAPS: dict[str, GridMap] = {}
+_WORKER_SETTINGS: tuple[int, int] = (HORIZON, RADIUS)
+
+
+def warm_up(planners: Sequence[str]) -> None:
+    """Load every compiled kernel (numba cache) with a tiny episode per planner, so that the
+    first timed decision does not pay for it."""
+    tiny = GridMap("warm-up", np.zeros((24, 24), dtype=np.bool_))
+    for p in planners:
+        run_episode(Instance(tiny, 0, 1), p, horizon=8)
+
+
+def _init_worker(
+    maps: dict[str, GridMap], horizon: int, radius: int, planners: Sequence[str]
+) -> None:
+    global _WORKER_SETTINGS
+    warm_up(planners)
+    _WORKER_MAPS.clear()
+    _WORKER_MAPS.update(maps)
+    _WORKER_SETTINGS = (horizon, radius)
+
+
+def _run_chunk(chunk: Chunk) -> tuple[Chunk, list[dict[str, Any]]]:
+    grid = _WORKER_MAPS[chunk.map]
+    horizon, radius = _WORKER_SETTINGS
+    rows = [
+        run_episode(Instance(grid, s, chunk.k), chunk.planner, horizon, radius) for s in chunk.seeds
+    ]
+    return chunk, rows
+
+
+class Progress:
+    """A progress line on a stream: done/total episodes, rate, ETA (redrawn on a terminal)."""
+
+    def __init__(self, total: int, done: int, stream: TextIO = sys.stderr) -> None:
+        self.total, self.done, self.start_done = total, done, done
+        self.stream = stream
+        self.t0 = time.monotonic()
+        self.last = 0.0
+        self.tty = stream.isatty()
+
+    def update(self, n: int, final: bool = False) -> None:
+        self.done += n
+        now = time.monotonic()
+        if not final and now - self.last < (0.5 if self.tty else 30.0):
+            return
+        self.last = now
+        rate = (self.done - self.start_done) / max(now - self.t0, 1e-9)
+        left = (self.total - self.done) / rate if rate > 0 else float("inf")
+        eta = time.strftime("%H:%M:%S", time.gmtime(left)) if left != float("inf") else "?"
+        line = f"grid eval: {self.done}/{self.total} episodes, {rate:.1f} episodes/s, ETA {eta}"
+        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
+        if final and self.tty:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _results(
+    chunks: list[Chunk], maps: dict[str, GridMap], horizon: int, radius: int, jobs: int
+) -> Iterator[tuple[Chunk, list[dict[str, Any]]]]:
+    planners = sorted({c.planner for c in chunks})
+    init = (maps, horizon, radius, planners)
+    if jobs <= 1:
+        _init_worker(*init)
+        yield from map(_run_chunk, chunks)
+        return
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(jobs, initializer=_init_worker, initargs=init) as pool:
+        yield from pool.imap_unordered(_run_chunk, chunks)
+
+
+def run_protocol(
+    maps: Sequence[GridMap],
+    seeds: Sequence[int],
+    ks: Sequence[int],
+    planners: Sequence[str],
+    out: Path,
+    jobs: int = 1,
+    horizon: int = HORIZON,
+    radius: int = RADIUS,
+    progress: TextIO | None = sys.stderr,
+) -> int:
+    """Run every missing episode of the protocol into part files under ``out``; how many ran."""
+    for p in planners:
+        make_planner(p)  # fail on an unknown name before any work
+    done = finished_episodes(out)
+    chunks = plan_chunks(maps, seeds, ks, planners, done)
+    total = len(maps) * len(seeds) * len(ks) * len(planners)
+    todo = sum(len(c.seeds) for c in chunks)
+    bar = Progress(total, total - todo, progress) if progress is not None else None
+    by_name = {m.name: m for m in maps}
+    for chunk, rows in _results(chunks, by_name, horizon, radius, jobs):
+        write_part(out, chunk, rows)
+        if bar is not None:
+            bar.update(len(rows))
+    if bar is not None:
+        bar.update(0, final=True)
+    return todo
+
+
+def summary(out: Path, planners: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """The summary table per (k, planner, versus) of ``sql/grid_summary.sql`` over ``out``."""
+    con = duckdb.connect()
+    try:
+        cur = con.execute(
+            SUMMARY_SQL.read_text(encoding="utf-8"),
+            {"episodes": str(out / "part-*.parquet")},
+        )
+        names = [d[0] for d in cur.description]
+        rows = [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
+    finally:
+        con.close()
+    if planners is not None:
+        rows = [r for r in rows if r["planner"] in planners]
+    return rows
