@@ -161,18 +161,23 @@ def _forward(  # type: ignore[no-untyped-def]
         lo_obs = log_obs[observations[k]]
         row = ptr[a]
         bp = backptr[k]
+        lo = row[0]
         for s in range(S):
-            lo = row[s]
             hi = row[s + 1]
-            best = -np.inf
-            arg = 0
-            for j in range(lo, hi):
-                v = prev[src[j]] + logp[j]
-                if v > best:  # strict: the first (smallest) predecessor wins a tie
-                    best = v
-                    arg = j - lo
+            if hi > lo:
+                best = prev[src[lo]] + logp[lo]
+                arg = 0
+                for j in range(lo + 1, hi):
+                    v = prev[src[j]] + logp[j]
+                    if v > best:  # strict: the first (smallest) predecessor wins a tie
+                        best = v
+                        arg = j - lo
+            else:  # no predecessor under this action: unreachable
+                best = -np.inf
+                arg = 0
             cur[s] = best + lo_obs[s]
             bp[s] = arg
+            lo = hi
         prev, cur = cur, prev
         if keep:
             delta_all[k, :] = prev
@@ -225,19 +230,29 @@ def trellis(
 def _backtrack_many(ptr, src, actions, backptr, ends, end_states, offsets, out):  # type: ignore[no-untyped-def]
     """Back-track each (end step, end state) into out[offsets[i]:offsets[i] + ends[i] + 1].
 
-    Returns -1 on success, else the index of the first path that met a state with no predecessor.
+    A path is a function of its (step, state) at any step, so once path i meets path i - 1 the
+    rest is copied from it (contiguous) instead of followed through the backpointers (a cache
+    miss per step). Returns -1 on success, else the index of the first path that met a state
+    with no predecessor.
     """
     for i in range(ends.shape[0]):
         base = offsets[i]
         s = end_states[i]
         out[base + ends[i]] = s
-        for k in range(ends[i], 0, -1):
+        pbase = offsets[i - 1] if i > 0 else 0
+        pend = ends[i - 1] if i > 0 else -1
+        k = ends[i]
+        while k > 0:
             row = ptr[actions[k]]
             j = row[s] + backptr[k, s]
             if j >= row[s + 1]:
                 return i
             s = src[j]
-            out[base + k - 1] = s
+            k -= 1
+            out[base + k] = s
+            if k <= pend and out[pbase + k] == s:
+                out[base : base + k] = out[pbase : pbase + k]
+                break
     return -1
 
 

@@ -237,6 +237,11 @@ def test_runs_round_trip(model: Model, trace: Trace, runs: pl.DataFrame) -> None
         assert np.array_equal(vt.runs_to_states(runs, p), piece)
         assert np.array_equal(piece, vt.backtrack(tr, int(ends[p]), int(piece[-1])))
     rebuilt = vt.runs_from_paths(flat, ends)
+    # any order, repeats: each path is the same as its own back-track
+    odd_ends, odd_states = np.array([120, 10, 120, 239, 0]), np.array([44, 3, 45, 44, 9])
+    odd = np.split(vt.backtrack_many(tr, odd_ends, odd_states), np.cumsum(odd_ends + 1)[:-1])
+    for e, s, piece in zip(odd_ends, odd_states, odd, strict=True):
+        assert np.array_equal(piece, vt.backtrack(tr, int(e), int(s)))
     assert np.array_equal(rebuilt[3], runs["state"].to_numpy())
 
 
