@@ -31,7 +31,9 @@ TEST_MAPS: tuple[str, ...] = (
     "wc3-tranquilpaths",
 )  # fmt: skip
 
-MOVINGAI_FREE = frozenset(".G")
+# The spec names . G free and @ O T W blocked; the benchmark's S (swamp, passable from regular
+# terrain in the MovingAI format) appears in the wc3 maps and is read as free.
+MOVINGAI_FREE = frozenset(".GS")
 MOVINGAI_BLOCKED = frozenset("@OTW")
 
 
@@ -130,7 +132,7 @@ def load_scaled_maps(path: Path = SCALED_MAPS) -> dict[str, GridMap]:
 def load_movingai_map(path: Path) -> GridMap:
     """A MovingAI ``.map`` file (header ``type``, ``height``, ``width``, ``map``, then rows).
 
-    ``.`` and ``G`` are free; ``@``, ``O``, ``T``, ``W`` blocked. Named after the file stem.
+    ``.``, ``G`` and ``S`` are free; ``@``, ``O``, ``T``, ``W`` blocked. Named after the file stem.
     """
     try:
         lines = path.read_text(encoding="ascii").splitlines()

@@ -1,0 +1,120 @@
+"""The protocol: part files, resume, determinism across jobs, the summary query, the CLI."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+from pipeline.grid import cli
+from pipeline.grid.maps import procedural_map
+from pipeline.grid.protocol import run_protocol, summary
+
+MAPS = [procedural_map(20, 20, 0.2, seed=s) for s in range(2)]
+OUTCOME = [
+    "map",
+    "seed",
+    "k",
+    "planner",
+    "success",
+    "steps",
+    "shortest",
+    "failed_moves",
+    "expansions",
+]
+
+
+def episodes(out: Path) -> pl.DataFrame:
+    return pl.read_parquet(out / "part-*.parquet").sort(["map", "seed", "k", "planner"])
+
+
+def test_protocol_writes_one_row_per_episode_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "episodes.parquet"
+    log = io.StringIO()
+    ran = run_protocol(MAPS, range(3), [0, 20], ["astar", "sastar"], out, progress=log)
+    assert ran == 24
+    assert "24/24 episodes" in log.getvalue()
+    df = episodes(out)
+    assert df.height == 24 and df.select(OUTCOME[:4]).is_unique().all()
+    assert df.filter(pl.col("k") == 0)["success"].all()
+    failed = df.filter(~pl.col("success"))
+    assert (failed["steps"] == 512).all()
+    assert run_protocol(MAPS, range(3), [0, 20], ["astar", "sastar"], out, progress=None) == 0
+    # more seeds: only the new ones run, the old parts are kept
+    assert run_protocol(MAPS, range(4), [0, 20], ["astar", "sastar"], out, progress=None) == 8
+    df4 = episodes(out)
+    assert df4.height == 32
+    old = df4.filter(pl.col("seed") < 3).select(OUTCOME)
+    assert old.equals(df.select(OUTCOME))
+    assert not list(out.glob(".*tmp*"))  # no temporary file left behind
+
+
+def test_outcomes_do_not_depend_on_jobs(tmp_path: Path) -> None:
+    one, two = tmp_path / "one", tmp_path / "two"
+    run_protocol(MAPS, range(2), [30], ["astar", "sastar"], one, jobs=1, progress=None)
+    run_protocol(MAPS, range(2), [30], ["astar", "sastar"], two, jobs=2, progress=None)
+    assert episodes(one).select(OUTCOME).equals(episodes(two).select(OUTCOME))
+    assert sorted(p.name for p in one.iterdir()) == sorted(p.name for p in two.iterdir())
+
+
+def test_summary_query_matches_a_direct_computation(tmp_path: Path) -> None:
+    out = tmp_path / "ep"
+    run_protocol(MAPS, range(4), [0, 40], ["astar", "sastar"], out, progress=None)
+    rows = {(r["k"], r["planner"]): r for r in summary(out)}
+    df = episodes(out)
+    for (k, planner), r in rows.items():
+        mine = df.filter((pl.col("k") == k) & (pl.col("planner") == planner))
+        assert r["episodes"] == mine.height
+        assert r["success_rate"] == pytest.approx(mine["success"].mean())
+        assert r["mean_steps"] == pytest.approx(mine["steps"].mean())
+        assert r["decisions_per_s"] == pytest.approx(
+            mine["steps"].sum() / mine["planner_seconds"].sum()
+        )
+        shares = r["fewer_share"] + r["equal_share"] + r["more_share"] + r["both_failed_share"]
+        assert shares == pytest.approx(1.0)
+        other = rows[(k, r["versus"])]
+        assert r["fewer_share"] == pytest.approx(other["more_share"])
+        theirs = df.filter((pl.col("k") == k) & (pl.col("planner") == r["versus"]))
+        pair = mine.join(theirs, on=["map", "seed"], suffix="_b")
+        both_failed = (~pair["success"] & ~pair["success_b"]).mean()
+        assert r["both_failed_share"] == pytest.approx(both_failed)
+    assert rows[(0, "astar")]["equal_share"] == 1.0  # no stochastic obstacle: same walk
+
+
+def test_cli_eval_prints_the_table_and_writes_the_report(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, report = tmp_path / "ep", tmp_path / "grid.json"
+    args = ["eval", "--maps", "random:16x16:0.2:2", "--seeds", "2", "--k", "0,10,...,20"]
+    code = cli.main([*args, "--out", str(out), "--report", str(report)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert printed.splitlines()[0].split()[:3] == ["K", "planner", "n"]
+    doc = json.loads(report.read_text())
+    assert doc["k"] == [0, 10, 20] and doc["planners"] == ["astar", "sastar"]
+    assert "every side" in doc["sastar_forgetting"]
+    assert len(doc["summary"]) == 6
+    assert cli.main(["eval", "--maps", "nosuchmap", "--out", str(out), "--report", ""]) == 2
+
+
+def test_int_lists_parse_progressions_ranges_and_lists() -> None:
+    assert cli.parse_int_list("0,25,...,200") == list(range(0, 201, 25))
+    assert cli.parse_int_list("0:100:50") == [0, 50, 100]
+    assert cli.parse_int_list("3, 1") == [3, 1]
+    assert cli.parse_seeds("3") == [0, 1, 2]
+    with pytest.raises(argparse.ArgumentTypeError):
+        cli.parse_int_list("0,...,5")
+    with pytest.raises(argparse.ArgumentTypeError):
+        cli.parse_names("astar,nope")
+
+
+def test_every_grid_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
+    for sub in ["maps", "eval", "summary", "episode"]:
+        with pytest.raises(SystemExit) as exit_:
+            cli.main([sub, "--help"])
+        assert exit_.value.code == 0
+        assert "usage: sitcost grid" in capsys.readouterr().out
