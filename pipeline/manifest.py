@@ -25,6 +25,7 @@ class Manifest:
     status: str
     reason: str = ""
     rows: dict[str, int] = field(default_factory=dict)
+    key: str = ""  # fingerprint of the inputs and settings; a different key means stale
 
     @property
     def usable(self) -> bool:

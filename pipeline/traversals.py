@@ -20,6 +20,7 @@ import polars as pl
 import scipy.sparse as sp
 from scipy.sparse.csgraph import shortest_path
 
+from pipeline import tables
 from pipeline.pomdp import Model
 
 MIN_OVERLAP = 0.5  # intersection over union of step intervals for two paths' traversals to agree
@@ -285,5 +286,8 @@ def events_table(model: Model, steps: pl.DataFrame,
             ("support", support), ("blame", t.blame),
         ):
             rows[k].append(val)
-    return pl.DataFrame(rows, schema_overrides={"kind": pl.String, "goal": pl.String,
-                                                "blame": pl.String})
+    df = pl.DataFrame(rows, schema_overrides={"kind": pl.String, "goal": pl.String,
+                                              "blame": pl.String})
+    out = pl.from_arrow(tables.conform("events", df))
+    assert isinstance(out, pl.DataFrame)
+    return out

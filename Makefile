@@ -1,0 +1,87 @@
+# sitcost: learn situation-dependent arc costs from robot execution logs.
+# `make` sets everything up and runs the pipeline on the embedded default dataset;
+# `make test` runs the tests; `make help` lists the targets.
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := all
+.DELETE_ON_ERROR:
+
+PYTHON   ?= python3
+VENV     ?= .venv
+DATASET  ?= default
+DATA     ?= data/$(DATASET)
+# worker processes: taken from make's -jN (default 1)
+JOBS     ?= $(or $(patsubst -j%,%,$(filter -j%,$(MAKEFLAGS))),1)
+PY       := $(VENV)/bin/python
+SITCOST  := $(VENV)/bin/sitcost --data $(DATA)
+INSTALLED := $(VENV)/.installed
+RAW_DONE := $(DATA)/raw/.complete
+PROCESSED := $(DATA)/.stamps/processed
+RAW_FILES = $(wildcard $(DATA)/raw/*.mcap)
+
+.PHONY: all help venv data process eval test lint typecheck check bench paper noisy grid-eval clean distclean
+
+all: venv ## set up, simulate the default dataset and run the whole pipeline
+	@$(MAKE) --no-print-directory data
+	@$(MAKE) --no-print-directory process
+
+help: ## list the targets
+	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
+	@echo "  variables: DATASET=$(DATASET) (default|paper|noisy) DATA=$(DATA) JOBS=$(JOBS) (from -jN)"
+
+venv: $(INSTALLED) ## create the virtual environment and install the package
+
+$(INSTALLED): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -e '.[dev]'
+	@touch $@
+
+data: $(RAW_DONE) ## simulate the dataset's traces into $(DATA)/raw (only the missing ones)
+
+$(RAW_DONE): $(INSTALLED) datasets/recipes/$(DATASET).yaml $(wildcard datasets/worlds/*.yaml)
+	$(SITCOST) simulate --recipe $(DATASET) --jobs $(JOBS)
+	@touch $@
+
+process: $(PROCESSED) ## ingest, Viterbi paths and traversal events for new or changed traces
+
+# $? is the raw files newer than the stamp: only their work is done (and each stage
+# still checks its own manifest, so an interrupted run resumes where it stopped).
+$(PROCESSED): $(INSTALLED) $(RAW_FILES)
+	@mkdir -p $(@D)
+	$(SITCOST) process --jobs $(JOBS) $(filter %.mcap,$?)
+	@touch $@
+
+eval: process ## recovery accuracy against ground truth -> reports/recovery.json
+	$(SITCOST) eval --jobs $(JOBS) --out reports/recovery$(if $(filter default,$(DATASET)),,-$(DATASET)).json
+
+paper: venv ## the paper-scale dataset (651 exposition traces) through the per-trace stages
+	@$(MAKE) --no-print-directory DATASET=paper data
+	@$(MAKE) --no-print-directory DATASET=paper process
+
+noisy: venv ## the default dataset with doubled sensor and dead-reckoning noise
+	@$(MAKE) --no-print-directory DATASET=noisy data
+	@$(MAKE) --no-print-directory DATASET=noisy process
+
+grid-eval: venv ## grid testbed: A* and SA* on the study's 28 test maps -> reports/grid.json
+	$(VENV)/bin/sitcost grid eval --maps test --jobs $(JOBS) --report reports/grid.json
+
+test: venv ## run the test suite
+	$(VENV)/bin/pytest -q
+
+lint: venv ## ruff over the package, tests and benchmarks
+	$(VENV)/bin/ruff check pipeline tests bench
+
+typecheck: venv ## mypy (strict) over the package
+	$(VENV)/bin/mypy
+
+check: lint typecheck test ## lint, typecheck and test
+
+bench: venv ## run every benchmark in bench/ (prints figures and the machine)
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean: ## remove generated data and reports (keeps the virtual environment)
+	rm -rf data reports/*.html reports/*.json
+
+distclean: clean ## also remove the virtual environment
+	rm -rf $(VENV)

@@ -1,0 +1,54 @@
+"""What a dataset holds: its traces and the compiled model each one was logged under."""
+
+from __future__ import annotations
+
+import orjson
+import polars as pl
+
+from pipeline import tables
+from pipeline.errors import TraceError
+from pipeline.paths import DataPaths
+from pipeline.pomdp import Model, compile_world
+from pipeline.world import Noise, parse_world
+
+
+def trace_row(dp: DataPaths, trace: str) -> dict[str, object]:
+    """The traces-table row of one ingested trace."""
+    return tables.read_partition("traces", dp.traces, trace).row(0, named=True)
+
+
+def noise_from_json(text: str) -> Noise:
+    d = orjson.loads(text)
+    return Noise(float(d["sensor_false"]), tuple(float(p) for p in d["advance"]),  # type: ignore[arg-type]
+                 float(d["turn_fail"]))
+
+
+def trace_model(dp: DataPaths, trace: str) -> Model:
+    """The POMDP a trace was logged under: its attached world spec compiled with its noise.
+
+    Raises TraceError when the world spec is not there or does not give the recorded model hash.
+    """
+    row = trace_row(dp, trace)
+    world_file = dp.worlds / f"{row['world_hash']}.yaml"
+    if not world_file.exists():
+        raise TraceError(row["file"], f"world spec {row['world_hash']} not attached or stored")
+    world = parse_world(world_file.read_text(), str(world_file))
+    model = compile_world(world, noise_from_json(str(row["noise"])))
+    if model.hash != row["model_hash"]:
+        raise TraceError(row["file"], f"model hash {model.hash} differs from the recorded "
+                         f"{row['model_hash']}")
+    return model
+
+
+def ingested_traces(dp: DataPaths) -> list[str]:
+    """Ids of every trace with a traces partition, sorted."""
+    if not dp.traces.exists():
+        return []
+    return sorted(p.name.removeprefix("trace=") for p in dp.traces.glob("trace=*")
+                  if (p / tables.PART).exists())
+
+
+def scan(dp: DataPaths, table: str) -> pl.LazyFrame:
+    """All partitions of a table as one lazy frame with the trace column from the paths."""
+    folder = dp.root / table if table != "costs" else dp.costs
+    return pl.scan_parquet(folder / "trace=*" / tables.PART, hive_partitioning=True)
