@@ -9,8 +9,9 @@
 # onto 3, B4nn onto 4 (odd numbers north side, even south; aisles 2 and 4 numbered west to east,
 # aisle 3 east to west). Cross corridors: 5 (west end) and 7 (east end) join all aisles; 6 joins
 # aisles 2-3 and 8 joins aisles 3-4 at the centre (x=185). Door-less runs are split every <= 8 m.
-# Tour C1 -> B303 -> B411 -> B327 -> B435 -> B210: by default via corridors 1, 2, 6, 3, 8, 4;
-# round corridor 8 (by 5 or 7) or round most of corridor 3 (by 7) is 9-19 % longer per leg.
+# Tour C1 -> B303 -> B411 -> B327 -> B435 -> B210 (1111 m): by default via corridors 1, 2, 6, 3,
+# 8, 4; round corridor 8 (by 5 or 7) is 8-16 % longer on each leg using it (1201 m in all), round
+# most of corridor 3 (by 7) 9-16 % longer on the first two legs.
 #
 # Schedule (the paper's): corridor 2 always clear; corridor 3 obstructed Mon/Wed/Fri 00:00-03:00
 # and other days 01:00-02:00 (slowdown 3.5, booth doors on it included); corridor 8 always

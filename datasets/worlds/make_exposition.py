@@ -19,12 +19,14 @@ Layout (metres, x east, y north):
 Corridor arcs end at every door node and junction; door-less stretches (cross corridors,
 corridor 1) are split into arcs of at most ``MAX_ARC`` metres, so that learned costs have the
 resolution of the paper's map (331 arcs for 116 doors).
-The tour C1 -> B303 -> B411 -> B327 -> B435 -> B210 takes corridors 1, 2, 6, 3, 8, 4 by default;
-going round corridor 8 (by 5 or 7) or round most of corridor 3 (by 7) costs 9-19 % more per leg.
+The tour C1 -> B303 -> B411 -> B327 -> B435 -> B210 (1111 m) takes corridors 1, 2, 6, 3, 8, 4
+by default; going round corridor 8 (by 5 or 7) costs 8-16 % more on each of the four legs that use
+it (1201 m in all), and going round most of corridor 3 (by 7) 9-16 % on the first two legs.
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import sys
 import tempfile
@@ -104,7 +106,7 @@ class MapBuilder:
         a run longer than MAX_ARC gets evenly spaced plain "corridor" nodes.
         """
         ids = [self.node(x, y, kind) for x, y in stops]
-        for (a, b), (ua, ub) in zip(zip(stops, stops[1:]), zip(ids, ids[1:]), strict=True):
+        for (a, b), (ua, ub) in zip(itertools.pairwise(stops), itertools.pairwise(ids), strict=True):
             length = abs(b[0] - a[0]) + abs(b[1] - a[1])
             parts = -(-length // MAX_ARC)
             prev = ua
@@ -143,10 +145,10 @@ def add_lobby(m: MapBuilder) -> None:
         for y in LOBBY_YS:
             m.node(x, y, "lobby", f"L{x}_{y}")
     for y in LOBBY_YS:
-        for x0, x1 in zip(LOBBY_XS, LOBBY_XS[1:], strict=False):
+        for x0, x1 in itertools.pairwise(LOBBY_XS):
             m.arc(900, f"L{x0}_{y}", f"L{x1}_{y}", "lobby", "lobby")
     for x in LOBBY_XS:
-        for y0, y1 in zip(LOBBY_YS, LOBBY_YS[1:], strict=False):
+        for y0, y1 in itertools.pairwise(LOBBY_YS):
             m.arc(900, f"L{x}_{y0}", f"L{x}_{y1}", "lobby", "lobby")
     for room, x, y, dx, dy in LOBBY_ROOMS:
         m.door(1000 + int(room[1:]), f"L{x}_{y}", room, dx, dy, LOBBY_DOOR, "lobby")
@@ -213,8 +215,9 @@ HEADER = """\
 # onto 3, B4nn onto 4 (odd numbers north side, even south; aisles 2 and 4 numbered west to east,
 # aisle 3 east to west). Cross corridors: 5 (west end) and 7 (east end) join all aisles; 6 joins
 # aisles 2-3 and 8 joins aisles 3-4 at the centre (x=185). Door-less runs are split every <= 8 m.
-# Tour C1 -> B303 -> B411 -> B327 -> B435 -> B210: by default via corridors 1, 2, 6, 3, 8, 4;
-# round corridor 8 (by 5 or 7) or round most of corridor 3 (by 7) is 9-19 % longer per leg.
+# Tour C1 -> B303 -> B411 -> B327 -> B435 -> B210 (1111 m): by default via corridors 1, 2, 6, 3,
+# 8, 4; round corridor 8 (by 5 or 7) is 8-16 % longer on each leg using it (1201 m in all), round
+# most of corridor 3 (by 7) 9-16 % longer on the first two legs.
 #
 # Schedule (the paper's): corridor 2 always clear; corridor 3 obstructed Mon/Wed/Fri 00:00-03:00
 # and other days 01:00-02:00 (slowdown 3.5, booth doors on it included); corridor 8 always
