@@ -188,7 +188,8 @@ def padded_predecessors(pred: vt.Predecessors) -> tuple[list[np.ndarray], list[n
     return srcs, logps
 
 
-def relaxations(model: Model, n_steps: int, rng: np.random.Generator) -> vt.Trellis:
+def relaxations(model: Model, n_steps: int, rng: np.random.Generator
+                ) -> tuple[vt.Trellis, np.ndarray]:
     pred = vt.predecessors(model)
     truth, acts, obs = sample_trace(model, n_steps, rng)
     S = model.n_states
@@ -221,7 +222,7 @@ def relaxations(model: Model, n_steps: int, rng: np.random.Generator) -> vt.Trel
           f"{rate_np / 1e6:8.1f} M relax/s  ({n_np} steps, same backpointers)")
     print(f"    ratio kernel / NumPy {rate / rate_np:.0f}x;  backpointers "
           f"{tr.backptr.nbytes / 1e6:.0f} MB (uint8, T x S)")
-    return tr
+    return tr, truth
 
 
 def end_to_end(model: Model, n_steps: int, rng: np.random.Generator) -> None:
@@ -271,18 +272,23 @@ def main() -> None:
     print(f"world: {world.name}, {model.n_cells} cells, {model.n_states} states "
           f"(compiled in {t_compile:.1f} s); float64 log space")
     vs_hmmlearn(model, args.hmm_steps, rng)
-    tr = relaxations(model, args.steps, rng)
+    tr, truth = relaxations(model, args.steps, rng)
     T = tr.n_steps
     t_fwd = best_of(lambda: vt.trellis(model, tr.actions, np.zeros(T, dtype=np.int64),
                                        np.array([0]), np.array([1.0])), 3)
     print(f"(3) back-tracking on the T={T} trellis; one forward pass = {t_fwd * 1e3:.1f} ms")
-    for every in (1, 10):
-        ends = np.arange(every - 1, T, every, dtype=np.int64)
-        states = rng.integers(0, model.n_states, ends.size)
-        t = best_of(lambda e=ends, s=states: vt.backtrack_many(tr, e, s), 3)  # type: ignore[misc]
-        steps = int((ends + 1).sum())
-        print(f"    from {ends.size:6d} end steps ({steps / 1e6:5.1f} M path steps) "
-              f"{t * 1e3:9.1f} ms  {t / steps * 1e9:5.2f} ns/step  = {t / t_fwd:5.2f} x forward")
+    # End states at the true states (a stand-in for confident beliefs): successive paths meet
+    # and the rest is copied; at random states they rarely meet: one backpointer per step.
+    for label, pick in (("true", lambda e: truth[e]),
+                        ("random", lambda e: rng.integers(0, model.n_states, e.size))):
+        for every in (1, 10):
+            ends = np.arange(every - 1, T, every, dtype=np.int64)
+            states = pick(ends)
+            t = best_of(lambda e=ends, s=states: vt.backtrack_many(tr, e, s), 3)  # type: ignore[misc]
+            steps = int((ends + 1).sum())
+            print(f"    {label:6s} end states, {ends.size:6d} end steps ({steps / 1e6:5.1f} M path "
+                  f"steps) {t * 1e3:8.1f} ms {t / steps * 1e9:6.2f} ns/step = "
+                  f"{t / t_fwd:5.2f} x forward")
     t = best_of(lambda: vt.backtrack(tr, T - 1, 0), 5)
     print(f"    from the last step only: {t * 1e3:.3f} ms = {t / t_fwd:.4f} x forward")
     end_to_end(model, args.trace_steps, rng)

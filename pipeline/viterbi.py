@@ -380,16 +380,46 @@ def viterbi_paths(
 
 
 def runs_to_states(runs: pl.DataFrame, path: int) -> np.ndarray:
-    """The per-step states (end_step + 1,) int32 of one path of a runs table."""
-    one = runs.filter(pl.col("path") == path).sort("start_step")
-    if one.height == 0:
-        raise SchemaError(f"runs: no path {path}")
-    start = one["start_step"].to_numpy().astype(np.int64)
-    n = one["n_steps"].to_numpy().astype(np.int64)
-    if start[0] != 0 or np.any(start[1:] != (start + n)[:-1]) or n.min() < 1:
-        raise SchemaError(f"runs: path {path} runs do not tile steps 0..end_step")
-    states: np.ndarray = np.repeat(one["state"].to_numpy().astype(np.int32), n)
-    return states
+    """The per-step states (end_step + 1,) int32 of one path of a runs table.
+
+    ``runs`` must be sorted by (path, start_step), as viterbi_paths returns it: the path is found
+    by binary search, so expanding every path one by one stays linear in the table.
+    """
+    pid = runs["path"].to_numpy()
+    lo, hi = (int(i) for i in np.searchsorted(pid, [path, path + 1]))
+    if lo == hi or pid[lo] != path:
+        raise SchemaError(f"runs: no path {path} (or runs not sorted by path)")
+    one = runs.slice(lo, hi - lo)
+    return _expand(one["start_step"].to_numpy(), one["n_steps"].to_numpy(),
+                   one["state"].to_numpy(), f"runs: path {path}")
+
+
+def runs_to_all_states(runs: pl.DataFrame) -> list[np.ndarray]:
+    """The per-step states of every path of a runs table, in path order (index = path id)."""
+    if runs.height == 0:
+        return []
+    pid = runs["path"].to_numpy().astype(np.int64)
+    if pid[0] != 0 or np.any((np.diff(pid) != 0) & (np.diff(pid) != 1)):
+        raise SchemaError("runs: paths must be numbered 0.. and sorted")
+    states = _expand(runs["start_step"].to_numpy(), runs["n_steps"].to_numpy(),
+                     runs["state"].to_numpy(), "runs", restart=np.r_[True, np.diff(pid) == 1])
+    lengths = np.bincount(pid, weights=runs["n_steps"].to_numpy()).astype(np.int64)
+    return np.split(states, np.cumsum(lengths)[:-1])
+
+
+def _expand(start: np.ndarray, n: np.ndarray, state: np.ndarray, what: str,
+            restart: np.ndarray | None = None) -> np.ndarray:
+    """np.repeat of run states, after checking that the runs tile 0..end of each path."""
+    start = start.astype(np.int64)
+    n = n.astype(np.int64)
+    first = np.zeros(start.size, dtype=bool) if restart is None else restart
+    first[0] = True
+    follows = np.r_[0, (start + n)[:-1]]
+    expected = np.where(first, 0, follows)
+    if n.size and (n.min() < 1 or not np.array_equal(start, expected)):
+        raise SchemaError(f"{what}: runs do not tile steps 0..end_step in order")
+    out: np.ndarray = np.repeat(state.astype(np.int32), n)
+    return out
 
 
 def bayes_filter_step(model: Model, belief: np.ndarray, action: int, observation: int) -> np.ndarray:

@@ -236,6 +236,8 @@ def test_runs_round_trip(model: Model, trace: Trace, runs: pl.DataFrame) -> None
     for p, piece in enumerate(pieces):
         assert np.array_equal(vt.runs_to_states(runs, p), piece)
         assert np.array_equal(piece, vt.backtrack(tr, int(ends[p]), int(piece[-1])))
+    assert all(np.array_equal(a, b) for a, b in
+               zip(vt.runs_to_all_states(runs), pieces, strict=True))
     rebuilt = vt.runs_from_paths(flat, ends)
     # any order, repeats: each path is the same as its own back-track
     odd_ends, odd_states = np.array([120, 10, 120, 239, 0]), np.array([44, 3, 45, 44, 9])
@@ -396,5 +398,11 @@ def test_bad_input_is_named(model: Model, trace: Trace) -> None:
     shuffled = trace.beliefs.sort("state")
     with pytest.raises(SchemaError, match="sorted"):
         vt.viterbi_paths(model, trace.steps, shuffled)
+    runs = vt.viterbi_paths(model, trace.steps, trace.beliefs)
     with pytest.raises(SchemaError, match="no path 99999"):
-        vt.runs_to_states(vt.viterbi_paths(model, trace.steps, trace.beliefs), 99999)
+        vt.runs_to_states(runs, 99999)
+    holed = runs.filter(~((pl.col("path") == 3) & (pl.col("start_step") == 1)))
+    with pytest.raises(SchemaError, match="path 3: runs do not tile"):
+        vt.runs_to_states(holed, 3)
+    with pytest.raises(SchemaError, match="runs do not tile"):
+        vt.runs_to_all_states(holed)
