@@ -164,9 +164,16 @@ def cmd_episode(args: argparse.Namespace) -> int:
     maps = {m.name: m for m in _maps(args)}
     if args.map not in maps:
         raise SitcostError(f"no map {args.map!r} among --maps {args.maps}")
-    row = run_episode(
-        Instance(maps[args.map], args.seed, args.k), args.planner, args.horizon, args.radius
-    )
+    instance = Instance(maps[args.map], args.seed, args.k)
+    if args.trace:
+        from pipeline.grid.tracing import record_episode
+
+        path = record_episode(
+            instance, args.planner, Path(args.trace), horizon=args.horizon, radius=args.radius
+        )
+        print(f"trace: {path}", file=sys.stderr)
+        return 0
+    row = run_episode(instance, args.planner, args.horizon, args.radius)
     print(orjson.dumps(row).decode())
     return 0
 
@@ -199,7 +206,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     p = gsub.add_parser("maps", help="list maps with size and density")
     _map_options(p, "all")
-    p.set_defaults(func=cmd_maps)
+    p.set_defaults(fn=cmd_maps)
 
     p = gsub.add_parser(
         "eval",
@@ -219,11 +226,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="summary JSON to write, '' for none (default: %(default)s)")  # fmt: skip
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
     _episode_options(p)
-    p.set_defaults(func=cmd_eval)
+    p.set_defaults(fn=cmd_eval)
 
     p = gsub.add_parser("summary", help="print the summary table of existing results")
     p.add_argument("--out", default=str(DEFAULT_OUT), help="folder of episode part files")
-    p.set_defaults(func=cmd_summary)
+    p.set_defaults(fn=cmd_summary)
 
     p = gsub.add_parser("episode", help="play one episode and print its row as JSON")
     _map_options(p, "test")
@@ -231,8 +238,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--k", type=int, default=100)
     p.add_argument("--planner", default="sastar", choices=planner_names())
+    p.add_argument("--trace", metavar="DIR", help="write the episode as an MCAP trace into DIR")
     _episode_options(p)
-    p.set_defaults(func=cmd_episode)
+    p.set_defaults(fn=cmd_episode)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -241,7 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["grid", *(sys.argv[1:] if argv is None else argv)])
     try:
-        return int(args.func(args))
+        return int(args.fn(args))
     except SitcostError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,178 @@
+"""Benchmark: agent decisions per second of SA* and A* on the 64 x 64 test maps at K = 100.
+
+Prints, for each planner, decisions per second with the environment's time excluded (planner
+only) and included (planner + env.step), A* expansions per second and per decision, and the
+ratio against a pure-Python SA* (heapq, dicts, the same rules) measured in the same run on a
+subset of the same episodes. Runs on one core (no worker processes).
+
+    .venv/bin/python bench/bench_grid.py [--seeds 10] [--k 100] [--baseline-episodes 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import os
+import platform
+import time
+
+import numpy as np
+
+from pipeline.grid.env import DOWN, LEFT, RIGHT, UP, WAIT, Cell, Instance, Observation
+from pipeline.grid.maps import TEST_MAPS, load_scaled_maps
+from pipeline.grid.planners import Planner, register_planner
+from pipeline.grid.protocol import run_episode, warm_up
+
+MOVES = ((UP, -1, 0), (DOWN, 1, 0), (LEFT, 0, -1), (RIGHT, 0, 1))
+
+
+@register_planner("sastar-python")
+class PythonSAStar(Planner):
+    """SA* in plain Python: the baseline the compiled planner is measured against."""
+
+    def reset(self, shape: tuple[int, int], goal: Cell) -> None:
+        self.shape, self.goal = shape, goal
+        self.blocked: set[Cell] = set()
+        self.seen_free: set[Cell] = set()
+        self.tagged: set[Cell] = set()
+        self.view: set[Cell] = set()
+
+    def act(self, obs: Observation) -> int:
+        h, w = self.shape
+        rad = obs.window.shape[0] // 2
+        r0, c0 = obs.pos
+        view: set[Cell] = set()
+        for i in range(obs.window.shape[0]):
+            for j in range(obs.window.shape[1]):
+                cell = (r0 - rad + i, c0 - rad + j)
+                if not (0 <= cell[0] < h and 0 <= cell[1] < w):
+                    continue
+                view.add(cell)
+                if obs.window[i, j]:
+                    if cell in self.seen_free:
+                        self.tagged.add(cell)
+                    self.blocked.add(cell)
+                else:
+                    self.seen_free.add(cell)
+                    self.blocked.discard(cell)
+        for cell in (self.view - view) & self.tagged:
+            self.blocked.discard(cell)
+        self.view = view
+        return self.search(obs.pos)
+
+    def search(self, start: Cell) -> int:
+        h, w = self.shape
+        gr, gc = self.goal
+        if start == self.goal:
+            return WAIT
+
+        def hh(c: Cell) -> int:
+            return abs(c[0] - gr) + abs(c[1] - gc)
+
+        g = {start: 0}
+        parent: dict[Cell, tuple[Cell, int]] = {}
+        closed: set[Cell] = set()
+        heap = [(hh(start), hh(start), start)]
+        best, best_h = start, hh(start)
+        self.expansions = 0
+        target = None
+        while heap and self.expansions < 10_000:
+            _, hu, u = heapq.heappop(heap)
+            if u in closed:
+                continue
+            closed.add(u)
+            self.expansions += 1
+            if u == self.goal:
+                target = u
+                break
+            if hu < best_h:
+                best, best_h = u, hu
+            for action, dr, dc in MOVES:
+                v = (u[0] + dr, u[1] + dc)
+                if not (0 <= v[0] < h and 0 <= v[1] < w) or v in self.blocked or v in closed:
+                    continue
+                gv = g[u] + 1
+                if gv < g.get(v, 1 << 30):
+                    g[v] = gv
+                    parent[v] = (u, action)
+                    heapq.heappush(heap, (gv + hh(v), hh(v), v))
+        node = target if target is not None else best
+        action = WAIT
+        while node != start:
+            node, action = parent[node]
+        return action
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def measure(instances: list[Instance], planner: str) -> dict[str, float]:
+    """Totals over the episodes: decisions, planner and env seconds, expansions, successes."""
+    rows = [run_episode(inst, planner) for inst in instances]
+    steps = sum(r["steps"] for r in rows)
+    plan = sum(r["planner_seconds"] for r in rows)
+    env = sum(r["env_seconds"] for r in rows)
+    exp = sum(r["expansions"] for r in rows)
+    return {
+        "episodes": len(rows),
+        "decisions": steps,
+        "success": float(np.mean([r["success"] for r in rows])),
+        "planner_s": plan,
+        "env_s": env,
+        "dec_per_s": steps / plan,
+        "dec_per_s_total": steps / (plan + env),
+        "exp_per_dec": exp / steps,
+        "exp_per_s": exp / plan,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=10, help="seeds per map (default: 10)")
+    ap.add_argument("--k", type=int, default=100, help="stochastic obstacles (default: 100)")
+    ap.add_argument("--baseline-episodes", type=int, default=6, help="episodes for pure Python")
+    args = ap.parse_args()
+    maps = load_scaled_maps()
+    square = [maps[n] for n in TEST_MAPS if maps[n].shape == (64, 64)]
+    instances = [Instance(m, s, args.k) for m in square for s in range(args.seeds)]
+    print(f"machine: {os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}")
+    print(f"episodes: {len(square)} 64x64 test maps x {args.seeds} seeds at K = {args.k}, one core")
+    warm_up(["astar", "sastar"])
+    results = {}
+    for name in ["sastar", "astar"]:
+        t0 = time.perf_counter()
+        r = measure(instances, name)
+        wall = time.perf_counter() - t0
+        results[name] = r
+        print(
+            f"{name:>7}: {r['decisions']:>7} decisions, success {r['success']:.3f}, "
+            f"{r['dec_per_s']:>9,.0f} decisions/s (env excluded), "
+            f"{r['dec_per_s_total']:>9,.0f} decisions/s (env included), "
+            f"{r['exp_per_dec']:.1f} expansions/decision, {r['exp_per_s']:>12,.0f} expansions/s, "
+            f"wall {wall:.1f} s (incl. episode setup)"
+        )
+    # the baseline runs a spread subset of the same episodes (every n-th)
+    stride = max(1, len(instances) // args.baseline_episodes)
+    subset = instances[::stride][: args.baseline_episodes]
+    base = measure(subset, "sastar-python")
+    fast = measure(subset, "sastar")
+    print(
+        f"pure-Python SA* on {len(subset)} of these episodes: {base['dec_per_s']:,.0f} decisions/s "
+        f"(env excluded), {base['exp_per_s']:,.0f} expansions/s; compiled SA* on the same: "
+        f"{fast['dec_per_s']:,.0f} decisions/s -> ratio {fast['dec_per_s'] / base['dec_per_s']:.1f}x"
+    )
+    target = 5000
+    verdict = "meets" if results["sastar"]["dec_per_s"] >= target else "MISSES"
+    print(f"target: SA* >= {target} decisions/s (env excluded): {verdict}")
+
+
+if __name__ == "__main__":
+    main()
