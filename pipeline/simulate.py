@@ -15,10 +15,10 @@ clock time of its action, slowed down by the obstacles where the robot truly is 
 from __future__ import annotations
 
 import sys
-from itertools import pairwise
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
+from itertools import pairwise
 from pathlib import Path
 
 import networkx as nx
@@ -489,23 +489,30 @@ def step_messages(step: Step, run: RunSpec, speed: float, model: Model
     ]
 
 
-def simulate_trace(run: RunSpec, out_dir: Path, plan_route: RoutePlanner | None = None,
-                   progress: bool = False) -> Path:
-    """Simulate one run and write ``out_dir/<trace>.mcap`` atomically; returns its path.
+@dataclass(frozen=True)
+class SimulatedRun:
+    """A run simulated in memory: its steps and the trace metadata, ready to write."""
 
-    ``plan_route(world, start_node, goal_node, when) -> arc ids`` plans each leg (default: the
-    shortest path by arc length). Same run spec and planner -> byte-identical file.
-    """
+    run: RunSpec
+    model: Model
+    speed_cm_s: float
+    steps: list[Step]
+    meta: TraceMeta
+
+
+def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> SimulatedRun:
+    """Simulate one run in memory (the file's metadata record comes first but holds the outcome,
+    so the whole run is simulated before anything is written)."""
     planner: RoutePlanner = plan_route or shortest_route
     model = run_model(run)
     world = model.world
+    # the per-run draws, in this order: speed, random obstacles, task, then the steps
     rng = np.random.Generator(np.random.PCG64(run.seed))
     lo, hi = world.robot.speed_cm_s
     speed = round(float(rng.uniform(lo, hi)), 1)
     env = Environment(world, model, random_obstacles(world, rng))
     stops = task_stops(world, rng)
     outcome = Outcome()
-    # the metadata record goes first in the file but holds the outcome: simulate, then write
     steps = list(run_steps(model, run, rng, stops, speed, env, planner, outcome))
     start_ns = ns_since_epoch(run.start)
     extra = _extra(run, planner, speed, env, stops)
@@ -522,14 +529,33 @@ def simulate_trace(run: RunSpec, out_dir: Path, plan_route: RoutePlanner | None 
                "turn_fail": model.noise.turn_fail},
         extra=extra,
     )
-    path = Path(out_dir) / f"{run.trace}.mcap"
-    with TraceWriter(path, meta, world.source) as w:
-        for st in steps:
-            for topic, msg in step_messages(st, run, speed, model):
+    return SimulatedRun(run, model, speed, steps, meta)
+
+
+def write_trace(sim: SimulatedRun, out_dir: Path) -> Path:
+    """Write a simulated run to ``out_dir/<trace>.mcap`` atomically; returns its path."""
+    path = Path(out_dir) / f"{sim.run.trace}.mcap"
+    with TraceWriter(path, sim.meta, sim.model.world.source) as w:
+        for st in sim.steps:
+            for topic, msg in step_messages(st, sim.run, sim.speed_cm_s, sim.model):
                 w.message(topic, st.t_ns, msg)
+    return path
+
+
+def simulate_trace(run: RunSpec, out_dir: Path, plan_route: RoutePlanner | None = None,
+                   progress: bool = False) -> Path:
+    """Simulate one run and write ``out_dir/<trace>.mcap`` atomically; returns its path.
+
+    ``plan_route(world, start_node, goal_node, when) -> arc ids`` plans each leg (default: the
+    shortest path by arc length). Same run spec and planner -> byte-identical file. With
+    ``progress``, one line per trace goes to stderr.
+    """
+    sim = simulate_run(run, plan_route)
+    path = write_trace(sim, out_dir)
     if progress:
-        print(f"simulate {run.trace}: {len(steps)} steps, legs {outcome.legs_reached}/"
-              f"{len(stops) - 1}, {extra['duration_s']} s", file=sys.stderr)
+        x = sim.meta.extra
+        print(f"simulate {run.trace}: {x['n_steps']} steps, legs {x['legs_reached']}/"
+              f"{x['n_legs']}, {x['duration_s']} s simulated", file=sys.stderr)
     return path
 
 

@@ -4,11 +4,11 @@
 name: default
 description: wean-lobby, one simulated week of daytime runs (Mon 2024-03-04 .. Sun 2024-03-10).
 world: wean-lobby
-n_traces: 160
+n_traces: 200
 seed: 20240304
 start_date: 2024-03-04   # a Monday
 days: 7
 time_of_day:
-  - {from: "07:00", to: "19:00", weight: 0.7}
-  - {from: "11:00", to: "14:00", weight: 0.3}
+  - {from: "07:00", to: "19:00", weight: 0.6}
+  - {from: "11:00", to: "14:00", weight: 0.4}
 noise_scale: 1.0
