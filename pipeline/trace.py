@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import IO, Any
 
 import orjson
-from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -36,7 +35,7 @@ TOPICS: dict[str, str] = {
     "/truth/pose": "sitcost.TruePose",
 }
 REQUIRED_TOPICS = ("/nav/belief", "/nav/action", "/nav/observation", "/nav/situation")
-CHUNK_SIZE = 256 * 1024  # small chunks: a truncated file loses at most this much
+CHUNK_SIZE = 64 * 1024  # small chunks: a truncated file loses at most this much (uncompressed)
 
 
 def schema_text(name: str) -> bytes:
@@ -210,8 +209,7 @@ def read_trace(path: Path, *, salvage: bool = True) -> TraceContents:
                     world_text = rec.data.decode()
         except TraceError:
             raise
-        except (McapError, EOFError, struct.error, ValueError, KeyError, OSError,
-                UnicodeDecodeError) as exc:
+        except Exception as exc:  # any failure of the reader itself means a corrupt file
             fault = _describe(exc)
             if not (salvage and seen_any and meta_rec is not None and messages["/nav/belief"]):
                 raise TraceError(path, fault) from exc

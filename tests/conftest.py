@@ -1,0 +1,45 @@
+"""Shared fixtures: a handful of real traces of the small world, simulated and processed once."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from pipeline.datasets import load_recipe
+from pipeline.paths import SHARED_DATA, DataPaths
+from pipeline.run import Settings, process_traces, simulate_dataset
+
+SMALL_TRACES = [f"default-{i:04d}" for i in range(6)]
+
+
+@pytest.fixture(scope="session")
+def small_raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Six simulated MCAP traces of the default recipe (wean-lobby); read-only for tests."""
+    raw = tmp_path_factory.mktemp("small") / "raw"
+    simulate_dataset(load_recipe("default"), raw, traces=SMALL_TRACES)
+    return raw
+
+
+@pytest.fixture(scope="session")
+def small_dataset(small_raw: Path) -> DataPaths:
+    """The six traces ingested and processed through viterbi and traversals."""
+    dp = DataPaths(small_raw.parent)
+    process_traces(dp, sorted(small_raw.glob("*.mcap")), Settings(), jobs=1, progress=False)
+    return dp
+
+
+@pytest.fixture
+def scratch(tmp_path: Path) -> Iterator[DataPaths]:
+    """An empty data root."""
+    yield DataPaths(tmp_path / "data")
+
+
+def shared_mcaps(folder: str) -> list[Path]:
+    """MCAP files of a ../shared/data/mcap folder (conformance, rosbag2); skips if absent."""
+    root = SHARED_DATA / "mcap" / folder
+    files = sorted(root.rglob("*.mcap"))
+    if not files:
+        pytest.skip(f"{root} not available")
+    return files
