@@ -135,12 +135,14 @@ class World:
 
 
 def _hhmm(text: object, where: str) -> int:
+    if isinstance(text, int):  # YAML reads an unquoted 10:30 as the sexagesimal 630
+        raise WorldSpecError(f"{where}: time {text!r} is a number; quote times as \"HH:MM\"")
     try:
-        h, m = str(text).split(":")
-        sec = int(h) * 3600 + int(m) * 60
+        h, m = (int(p) for p in str(text).split(":"))
     except ValueError as exc:
         raise WorldSpecError(f"{where}: time {text!r} is not HH:MM") from exc
-    if not 0 <= sec <= 86400:
+    sec = h * 3600 + m * 60
+    if not (0 <= m < 60 and 0 <= h <= 24 and sec <= 86400):
         raise WorldSpecError(f"{where}: time {text!r} out of 00:00-24:00")
     return sec
 
@@ -188,16 +190,27 @@ def parse_world(text: str, origin: str = "<world>") -> World:
         return _build(raw, text, origin)
     except KeyError as exc:
         raise WorldSpecError(f"{origin}: missing key {exc}") from exc
+    except (ValueError, TypeError) as exc:
+        raise WorldSpecError(f"{origin}: bad value ({exc})") from exc
+
+
+def _metres(v: object, where: str) -> int:
+    if not isinstance(v, int) or isinstance(v, bool):
+        raise WorldSpecError(f"{where}: coordinate {v!r} is not a whole number of metres")
+    return v
 
 
 def _build(raw: dict[str, Any], text: str, origin: str) -> World:
     nodes: dict[str, Node] = {}
     for n in raw["nodes"]:
-        node = Node(str(n["id"]), int(n["x"]), int(n["y"]), str(n.get("kind", "junction")))
+        where = f"{origin}: node {n.get('id')}"
+        node = Node(str(n["id"]), _metres(n["x"], where), _metres(n["y"], where),
+                    str(n.get("kind", "junction")))
         if node.id in nodes:
             raise WorldSpecError(f"{origin}: node {node.id} defined twice")
         nodes[node.id] = node
     arcs: dict[int, Arc] = {}
+    pairs: set[frozenset[str]] = set()
     for a in raw["arcs"]:
         aid, u, v = int(a["id"]), str(a["from"]), str(a["to"])
         where = f"{origin}: arc {aid}"
@@ -205,6 +218,9 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
             raise WorldSpecError(f"{where} defined twice")
         if u not in nodes or v not in nodes:
             raise WorldSpecError(f"{where} joins unknown node {u if u not in nodes else v}")
+        if frozenset((u, v)) in pairs:
+            raise WorldSpecError(f"{where}: a second arc between {u} and {v}")
+        pairs.add(frozenset((u, v)))
         nu, nv = nodes[u], nodes[v]
         if nu.x != nv.x and nu.y != nv.y:
             raise WorldSpecError(f"{where} ({u}-{v}) is not axis-aligned")
@@ -221,6 +237,8 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
     for i, r in enumerate(raw.get("schedule", []) or []):
         where = f"{origin}: schedule[{i}]"
         start, end = _hhmm(r.get("from", "00:00"), where), _hhmm(r.get("to", "24:00"), where)
+        if start >= end:
+            raise WorldSpecError(f"{where}: from {r.get('from')} is not before to {r.get('to')}")
         slow = float(r["slowdown"])
         if slow < 1.0:
             raise WorldSpecError(f"{where}: slowdown {slow} < 1")
@@ -239,6 +257,9 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
                   tuple(t.get("legs", [1, 1])))
     if tasks.kind not in ("tour", "random"):
         raise WorldSpecError(f"{origin}: tasks.kind must be tour or random")
+    for area, where in [(r.area, f"schedule rule {r.name!r}") for r in schedule] + [
+            (random_obstacles.exclude, "random_obstacles.exclude")]:
+        _check_area(area, arcs, f"{origin}: {where}")
     for s in tasks.stops:
         if s not in nodes:
             raise WorldSpecError(f"{origin}: task stop {s} is not a node")
@@ -258,6 +279,20 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
         tasks=tasks, noise=noise, robot=robot,
         hash=hashlib.sha256(canon).hexdigest()[:16], source=text,
     )
+
+
+def _check_area(area: Area, arcs: dict[int, Arc], where: str) -> None:
+    """Every type, corridor and arc an area names must exist: a typo would match nothing."""
+    corridors = {a.corridor for a in arcs.values()}
+    for t in area.types:
+        if t not in ARC_TYPES:
+            raise WorldSpecError(f"{where}: unknown arc type {t!r}")
+    for c in area.corridors:
+        if c not in corridors:
+            raise WorldSpecError(f"{where}: no arc is in corridor {c!r}")
+    for a in area.arcs:
+        if a not in arcs:
+            raise WorldSpecError(f"{where}: unknown arc {a}")
 
 
 def _check_cells(nodes: dict[str, Node], arcs: dict[int, Arc], origin: str) -> None:

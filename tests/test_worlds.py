@@ -254,7 +254,9 @@ def test_tiny_world_is_valid() -> None:
     ({"extra_arc": "  - {id: 1, from: C, to: D}"}, "arc 1 defined twice"),
     ({"start": '"25:00"'}, "schedule[0]: time '25:00' out of 00:00-24:00"),
     ({"start": '"noon"'}, "schedule[0]: time 'noon' is not HH:MM"),
-    ({"start": "10:30"}, "is not HH:MM"),  # unquoted, YAML reads 10:30 as the integer 630
+    ({"start": "10:30"}, "quote times"),  # unquoted, YAML reads 10:30 as the integer 630
+    ({"start": "\"10:75\""}, "out of 00:00-24:00"),
+    ({"start": "\"14:00\""}, "is not before to"),
     ({"stops": "A, Q"}, "task stop Q is not a node"),
 ])
 def test_world_spec_errors_name_origin_and_fault(kwargs: dict[str, str], fault: str) -> None:
