@@ -106,14 +106,16 @@ def parse_rows(
         bad = set(row) - free_set - blocked_set
         if bad:
             raise GridMapError(f"{name}: row {i} has unknown cell characters {sorted(bad)}")
-    chars = np.array([list(r) for r in rows], dtype="<U1")
-    return grid_map(name, np.isin(chars, sorted(blocked_set)))
+    codes = np.frombuffer("".join(rows).encode("utf-32-le"), dtype="<u4").reshape(len(rows), width)
+    return grid_map(name, np.isin(codes, [ord(ch) for ch in sorted(blocked_set)]))
 
 
 def load_scaled_maps(path: Path = SCALED_MAPS) -> dict[str, GridMap]:
     """Maps from a YAML mapping ``name -> rows of '.' (free) and '#' (blocked)``, in file order."""
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        # the C loader when built: the pure-Python one dominates the load time of the 141 maps
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+        doc = yaml.load(path.read_text(encoding="utf-8"), Loader=loader)
     except OSError as exc:
         raise GridMapError(f"{path}: cannot read map file ({exc.strerror})") from exc
     except yaml.YAMLError as exc:

@@ -38,7 +38,9 @@ def visible_intervals(env: GridEnv, j: int) -> list[tuple[int, int, int, int]]:
     return [(a, b, r - env.radius, c - env.radius) for (a, r, c), b in zip(on, off, strict=True)]
 
 
-def recomputed_blockage(env: GridEnv, tick: int, intervals: dict[int, list]) -> np.ndarray:
+def recomputed_blockage(
+    env: GridEnv, tick: int, intervals: dict[int, list[tuple[int, int, int, int]]]
+) -> np.ndarray:
     """Blockage at ``tick`` stamped directly from the visible intervals (independent of events)."""
     out = env.instance.map.blocked.copy()
     s = env.schedule

@@ -72,7 +72,7 @@ def test_summary_query_matches_a_direct_computation(tmp_path: Path) -> None:
         assert r["success_rate"] == pytest.approx(mine["success"].mean())
         assert r["mean_steps"] == pytest.approx(mine["steps"].mean())
         assert r["decisions_per_s"] == pytest.approx(
-            mine["steps"].sum() / mine["planner_seconds"].sum()
+            float(mine["steps"].sum()) / float(mine["planner_seconds"].sum())
         )
         shares = r["fewer_share"] + r["equal_share"] + r["more_share"] + r["both_failed_share"]
         assert shares == pytest.approx(1.0)
@@ -118,3 +118,11 @@ def test_every_grid_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> N
             cli.main([sub, "--help"])
         assert exit_.value.code == 0
         assert "usage: sitcost grid" in capsys.readouterr().out
+
+
+def test_a_half_written_part_from_an_interrupted_run_is_ignored(tmp_path: Path) -> None:
+    out = tmp_path / "ep"
+    run_protocol(MAPS[:1], range(2), [0], ["sastar"], out, progress=None)
+    (out / ".part-crashed.parquet.tmp-99999").write_bytes(b"PAR1 truncated")
+    assert run_protocol(MAPS[:1], range(3), [0], ["sastar"], out, progress=None) == 1
+    assert episodes(out).height == 3
