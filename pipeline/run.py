@@ -24,7 +24,7 @@ from pipeline.errors import SchemaError, SitcostError, TraceError
 from pipeline.ingest import ingest_trace, reject_row, trace_id
 from pipeline.manifest import Manifest, read_manifest, write_manifest
 from pipeline.paths import DataPaths
-from pipeline.traversals import Blame, CellRoutes, events_table, merge_paths, path_traversals
+from pipeline.traversals import Blame, CellRoutes, events_table, merge_paths, paths_traversals
 
 STAGES = ("ingest", "viterbi", "traversals")
 
@@ -36,7 +36,7 @@ class Settings:
     blame: Blame = Blame.CONNECTION
 
     def key(self, stage: str) -> str:
-        return {"ingest": "ingest/1", "viterbi": f"viterbi/1/{self.threshold!r}",
+        return {"ingest": "ingest/1", "viterbi": f"viterbi/2/{self.threshold!r}",
                 "traversals": f"traversals/1/{self.threshold!r}/{self.blame.value}"}[stage]
 
 def file_key(path: Path) -> str:
@@ -79,27 +79,28 @@ def viterbi_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Ma
 
 def traversals_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Manifest:
     """Arc-traversal events of one trace from its Viterbi paths -> its events partition."""
-    from pipeline.viterbi import runs_to_states
+    from pipeline.viterbi import runs_to_all_states
 
     row = trace_row(dp, trace)
     try:
         model = trace_model(dp, trace)
         steps = tables.read_partition("steps", dp.steps, trace)
         runs = tables.read_partition("viterbi", dp.viterbi, trace)
+        paths = runs_to_all_states(runs, what=f"viterbi of {trace}")
     except (TraceError, SchemaError) as exc:
         return _fail(dp, "traversals", trace, str(row["file"]), exc, key)
-    routes = CellRoutes(model)
-    found = []
-    ends = runs.group_by("path").agg(pl.col("end_prob").first(), pl.col("end_step").first()).sort(
-        "path")
-    for pid, prob in zip(ends["path"].to_list(), ends["end_prob"].to_list(), strict=True):
-        states = runs_to_states(runs, pid)
-        found.append((pid, prob, path_traversals(model, routes, states, steps, settings.blame)))
-    events = events_table(model, steps, merge_paths(found))
+    info = runs.group_by("path", maintain_order=True).agg(
+        pl.col("end_prob").first(), pl.col("join_step").first())
+    found = paths_traversals(model, CellRoutes(model), paths, info["join_step"].to_list(),
+                             steps, settings.blame)
+    merged = merge_paths(list(zip(info["path"].to_list(), info["end_prob"].to_list(), found,
+                                  strict=True)))
+    events = events_table(model, steps, merged)
     tables.write_partition("events", dp.events, trace, events)
     m = Manifest("traversals", trace, "ok", rows={"events": events.height}, key=key)
     write_manifest(dp, m)
     return m
+
 
 def process_trace(dp: DataPaths, file: Path, settings: Settings) -> list[Manifest]:
     """Bring one trace's per-trace stages up to date; returns the manifests of what ran."""

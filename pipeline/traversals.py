@@ -11,7 +11,7 @@ blame policy. The same traversal found by several Viterbi paths becomes one even
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from enum import StrEnum
 
@@ -45,6 +45,7 @@ class Visit:
     entry_step: int
     exit_step: int
     time_s: float
+    closed_s: float = 0.0  # time_s when it reached v, before its share of the dwell after it
 
 
 @dataclass
@@ -95,13 +96,25 @@ class CellRoutes:
 
 
 def visits(model: Model, routes: CellRoutes, states: np.ndarray, dt_s: np.ndarray,
-           speed_cm_s: np.ndarray) -> list[Visit]:
-    """The arc visits of a state path (one state per step), with the time spent on each, s."""
+           speed_cm_s: np.ndarray, resume: tuple[list[Visit], int] | None = None
+           ) -> list[Visit]:
+    """The arc visits of a state path (one state per step), with the time spent on each, s.
+
+    ``resume=(head, step)`` continues from another path's visits that are final up to a node
+    arrival at ``step`` (see resume_point), where this path still agrees with it: only the
+    steps after it are scanned.
+    """
     cells = np.asarray(states) // 4
     out: list[Visit] = []
     cur: Visit | None = None
     pending_node_time = 0.0  # dwell at a node cell, shared between the visits around it
     pending_prev: Visit | None = None  # the visit that ended at that node
+    first = 1
+    if resume is not None:
+        head, at = resume
+        out = [replace(v) for v in head]
+        out[-1].time_s = out[-1].closed_s
+        pending_prev, first = out[-1], at + 1
 
     def expected(arc: int, step: int) -> float:
         return model.world.arcs[arc].length * 100.0 / max(float(speed_cm_s[step]), 1e-6)
@@ -120,7 +133,7 @@ def visits(model: Model, routes: CellRoutes, states: np.ndarray, dt_s: np.ndarra
         pending_node_time, pending_prev = 0.0, None
         return v
 
-    for k in range(1, cells.size):
+    for k in range(first, cells.size):
         a, b = int(cells[k - 1]), int(cells[k])
         dt = float(dt_s[k])
         if a == b:
@@ -148,11 +161,26 @@ def visits(model: Model, routes: CellRoutes, states: np.ndarray, dt_s: np.ndarra
             cur.exit_step = k
             if n2 >= 0:
                 cur.v = n2
+                cur.closed_s = cur.time_s
                 out.append(cur)
                 pending_prev, cur = cur, None
     if cur is not None:
         out.append(cur)
     return out
+
+
+def resume_point(path_visits: list[Visit], join_step: int) -> tuple[list[Visit], int] | None:
+    """Where a path that agrees with this one up to ``join_step`` can resume scanning.
+
+    The last node arrival at or before join_step after which no other visit starts in the
+    same step; None if there is none.
+    """
+    for i in range(len(path_visits) - 1, -1, -1):
+        v = path_visits[i]
+        if v.v >= 0 and v.exit_step <= join_step and (
+                i + 1 == len(path_visits) or path_visits[i + 1].entry_step > v.exit_step):
+            return path_visits[: i + 1], v.exit_step
+    return None
 
 
 def traversals(model: Model, path_visits: list[Visit], legs: np.ndarray,
@@ -223,6 +251,27 @@ def path_traversals(model: Model, routes: CellRoutes, states: np.ndarray, steps:
     speed = steps["commanded_speed_cm_s"].to_numpy()[:n]
     legs = steps["leg"].to_numpy()[:n]
     return traversals(model, visits(model, routes, states, dt, speed), legs, blame)
+
+
+def paths_traversals(model: Model, routes: CellRoutes, paths: list[np.ndarray],
+                     joins: list[int], steps: pl.DataFrame, blame: Blame = Blame.CONNECTION
+                     ) -> list[list[Traversal]]:
+    """Traversals of many Viterbi paths, each sharing its prefix up to joins[i] with path i-1.
+
+    The same as path_traversals on every path, but each path's visits resume from the
+    previous path's where they agree, so the cost grows with what differs.
+    """
+    dt = steps["dt_s"].to_numpy()
+    speed = steps["commanded_speed_cm_s"].to_numpy()
+    legs = steps["leg"].to_numpy()
+    out: list[list[Traversal]] = []
+    prev: list[Visit] | None = None
+    for states, join in zip(paths, joins, strict=True):
+        resume = resume_point(prev, join) if prev is not None and join >= 0 else None
+        vs = visits(model, routes, states, dt, speed, resume)
+        out.append(traversals(model, vs, legs, blame))
+        prev = vs
+    return out
 
 
 def merge_paths(found: list[tuple[int, float, list[Traversal]]]) -> list[tuple[Traversal, int]]:

@@ -38,6 +38,7 @@ RUNS_SCHEMA: dict[str, type[pl.DataType]] = {
     "end_step": pl.Int32,
     "end_prob": pl.Float64,
     "log_prob": pl.Float64,
+    "join_step": pl.Int32,
     "start_step": pl.Int32,
     "n_steps": pl.Int32,
     "state": pl.Int32,
@@ -318,16 +319,42 @@ def belief_modes(beliefs: pl.DataFrame, n_steps: int, n_states: int,
     return state[hits[first]], gmax
 
 
-def runs_from_paths(paths: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Run-length encode concatenated paths: (path, start_step, n_steps, state) per run."""
+def runs_from_paths(paths: np.ndarray, ends: np.ndarray,
+                    first: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """Run-length encode concatenated paths: (path, start_step, n_steps, state) per run.
+
+    ``first[i]`` (default 0) is the first step of path i that is encoded; earlier steps are
+    left out (they are shared with the previous path).
+    """
     lengths = ends.astype(np.int64) + 1
     path_id = np.repeat(np.arange(ends.size, dtype=np.int64), lengths)
     step = np.arange(paths.size, dtype=np.int64) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    if first is not None:
+        keep = step >= np.repeat(first.astype(np.int64), lengths)
+        paths, path_id, step = paths[keep], path_id[keep], step[keep]
     new = np.ones(paths.size, dtype=bool)
-    new[1:] = (paths[1:] != paths[:-1]) | (step[1:] == 0)
+    new[1:] = (paths[1:] != paths[:-1]) | (path_id[1:] != path_id[:-1])
     starts = np.flatnonzero(new)
     n = np.diff(np.r_[starts, paths.size])
     return path_id[starts], step[starts], n, paths[starts]
+
+
+def join_steps(paths: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Per path the last step up to which it equals the previous path (-1: nothing shared).
+
+    Back-tracks through one trellis that agree at some step agree at every earlier step, so
+    the shared part is always a prefix.
+    """
+    lengths = ends.astype(np.int64) + 1
+    offsets = np.r_[0, np.cumsum(lengths)[:-1]]
+    out = np.full(ends.size, -1, dtype=np.int64)
+    for i in range(1, ends.size):
+        m = int(min(lengths[i], lengths[i - 1]))
+        a = paths[offsets[i] : offsets[i] + m]
+        b = paths[offsets[i - 1] : offsets[i - 1] + m]
+        differ = np.flatnonzero(a != b)
+        out[i] = (int(differ[0]) if differ.size else m) - 1
+    return out
 
 
 def viterbi_paths(
@@ -340,7 +367,9 @@ def viterbi_paths(
     """The most likely paths of one trace as runs (RUNS_SCHEMA), sorted by (path, start_step).
 
     One path per end step (``end_steps`` of the logged beliefs' max prob), numbered 0.. in step
-    order, covering steps 0..end_step. ``origin`` names the trace in errors.
+    order, covering steps 0..end_step. A path that equals the previous one up to ``join_step``
+    stores only its runs after that step, so the table grows with the trace, not its square.
+    ``origin`` names the trace in errors.
     """
     _require(steps, ("step", "action", "observation"), origin)
     T = steps.height
@@ -364,13 +393,15 @@ def viterbi_paths(
     tr = trellis(model, actions, observations, b0["state"].to_numpy(), b0["prob"].to_numpy(),
                  probe_states=probes)
     paths = backtrack_many(tr, ends, end_states)
-    path_id, start, n, state = runs_from_paths(paths, ends)
+    joins = join_steps(paths, ends)
+    path_id, start, n, state = runs_from_paths(paths, ends, first=joins + 1)
     return pl.DataFrame(
         {
             "path": path_id.astype(np.int32),
             "end_step": ends[path_id].astype(np.int32),
             "end_prob": mode_prob[ends][path_id],
             "log_prob": tr.probe_delta[ends][path_id],
+            "join_step": joins[path_id].astype(np.int32),
             "start_step": start.astype(np.int32),
             "n_steps": n.astype(np.int32),
             "state": state.astype(np.int32),
@@ -380,45 +411,41 @@ def viterbi_paths(
 
 
 def runs_to_states(runs: pl.DataFrame, path: int) -> np.ndarray:
-    """The per-step states (end_step + 1,) int32 of one path of a runs table.
-
-    ``runs`` must be sorted by (path, start_step), as viterbi_paths returns it: the path is found
-    by binary search, so expanding every path one by one stays linear in the table.
-    """
+    """The per-step states (end_step + 1,) int32 of one path of a runs table."""
     pid = runs["path"].to_numpy()
-    lo, hi = (int(i) for i in np.searchsorted(pid, [path, path + 1]))
-    if lo == hi or pid[lo] != path:
-        raise SchemaError(f"runs: no path {path} (or runs not sorted by path)")
-    one = runs.slice(lo, hi - lo)
-    return _expand(one["start_step"].to_numpy(), one["n_steps"].to_numpy(),
-                   one["state"].to_numpy(), f"runs: path {path}")
+    if path < 0 or not np.any(pid == path):
+        raise SchemaError(f"runs: no path {path}")
+    return runs_to_all_states(runs.filter(pl.col("path") <= path), what=f"runs: path {path}")[path]
 
 
-def runs_to_all_states(runs: pl.DataFrame) -> list[np.ndarray]:
-    """The per-step states of every path of a runs table, in path order (index = path id)."""
+def runs_to_all_states(runs: pl.DataFrame, what: str = "runs") -> list[np.ndarray]:
+    """The per-step states of every path of a runs table, in path order (index = path id).
+
+    ``runs`` must be sorted by (path, start_step), paths numbered 0.., as viterbi_paths writes.
+    """
     if runs.height == 0:
         return []
     pid = runs["path"].to_numpy().astype(np.int64)
     if pid[0] != 0 or np.any((np.diff(pid) != 0) & (np.diff(pid) != 1)):
-        raise SchemaError("runs: paths must be numbered 0.. and sorted")
-    states = _expand(runs["start_step"].to_numpy(), runs["n_steps"].to_numpy(),
-                     runs["state"].to_numpy(), "runs", restart=np.r_[True, np.diff(pid) == 1])
-    lengths = np.bincount(pid, weights=runs["n_steps"].to_numpy()).astype(np.int64)
-    return np.split(states, np.cumsum(lengths)[:-1])
-
-
-def _expand(start: np.ndarray, n: np.ndarray, state: np.ndarray, what: str,
-            restart: np.ndarray | None = None) -> np.ndarray:
-    """np.repeat of run states, after checking that the runs tile 0..end of each path."""
-    start = start.astype(np.int64)
-    n = n.astype(np.int64)
-    first = np.zeros(start.size, dtype=bool) if restart is None else restart
-    first[0] = True
-    follows = np.r_[0, (start + n)[:-1]]
-    expected = np.where(first, 0, follows)
-    if n.size and (n.min() < 1 or not np.array_equal(start, expected)):
-        raise SchemaError(f"{what}: runs do not tile steps 0..end_step in order")
-    out: np.ndarray = np.repeat(state.astype(np.int32), n)
+        raise SchemaError(f"{what}: paths must be numbered 0.. and sorted")
+    bounds = np.r_[0, np.flatnonzero(np.diff(pid)) + 1, pid.size]
+    start = runs["start_step"].to_numpy().astype(np.int64)
+    n = runs["n_steps"].to_numpy().astype(np.int64)
+    state = runs["state"].to_numpy().astype(np.int32)
+    join = runs["join_step"].to_numpy().astype(np.int64)
+    end = runs["end_step"].to_numpy().astype(np.int64)
+    out: list[np.ndarray] = []
+    for p in range(bounds.size - 1):
+        lo, hi = bounds[p], bounds[p + 1]
+        j = int(join[lo])
+        follows = np.r_[j + 1, (start[lo:hi] + n[lo:hi])[:-1]]
+        if (n[lo:hi].min() < 1 or not np.array_equal(start[lo:hi], follows)
+                or start[hi - 1] + n[hi - 1] != end[lo] + 1 or (j >= 0 and (
+                    p == 0 or j >= out[-1].size))):
+            raise SchemaError(f"{what}: runs of path {p} do not tile steps "
+                              f"{j + 1}..{int(end[lo])} after its join step")
+        suffix = np.repeat(state[lo:hi], n[lo:hi])
+        out.append(np.concatenate([out[-1][: j + 1], suffix]) if j >= 0 else suffix)
     return out
 
 

@@ -151,3 +151,28 @@ def test_events_of_real_traces(small_dataset: DataPaths) -> None:
         assert set(ev["kind"].unique().to_list()) <= {"traversal", "recovery"}
         assert ev["day_of_week"].is_between(0, 6).all()
         assert ev["ct_s"].is_between(0, 86399).all()
+
+
+def test_resumed_scans_equal_full_scans(small_dataset: DataPaths) -> None:
+    from pipeline.catalog import trace_model
+    from pipeline.traversals import paths_traversals
+    from pipeline.viterbi import runs_to_all_states
+
+    checked = 0
+    for part in sorted(small_dataset.viterbi.glob("trace=*"))[:3]:
+        trace = part.name.removeprefix("trace=")
+        model = trace_model(small_dataset, trace)
+        routes = CellRoutes(model)
+        steps = tables.read_partition("steps", small_dataset.steps, trace)
+        runs = tables.read_partition("viterbi", small_dataset.viterbi, trace)
+        paths = runs_to_all_states(runs)
+        joins = runs.group_by("path", maintain_order=True).agg(pl.col("join_step").first())
+        fast = paths_traversals(model, routes, paths, joins["join_step"].to_list(), steps)
+        slow = [path_traversals(model, routes, p, steps) for p in paths]
+        assert len(fast) == len(slow)
+        for f, s in zip(fast, slow, strict=True):
+            assert [(t.kind, t.arc, t.entry_step, t.exit_step, t.prior_arc) for t in f] == [
+                (t.kind, t.arc, t.entry_step, t.exit_step, t.prior_arc) for t in s]
+            assert [t.time_s for t in f] == pytest.approx([t.time_s for t in s])
+        checked += sum(j >= 0 for j in joins["join_step"].to_list())
+    assert checked > 20  # most paths did resume

@@ -135,9 +135,14 @@ def test_runs_table_shape_and_order(runs: pl.DataFrame, trace: Trace) -> None:
     assert runs.schema == pl.Schema(vt.RUNS_SCHEMA)
     assert runs.equals(runs.sort("path", "start_step"))
     per_path = runs.group_by("path", maintain_order=True).agg(
-        pl.col("end_step").first(), pl.col("n_steps").sum(), pl.col("end_prob").first())
+        pl.col("end_step").first(), pl.col("n_steps").sum(), pl.col("end_prob").first(),
+        pl.col("join_step").first())
     assert np.array_equal(per_path["path"].to_numpy(), np.arange(per_path.height))
-    assert np.array_equal(per_path["n_steps"].to_numpy(), per_path["end_step"].to_numpy() + 1)
+    # each path is stored from where it leaves the previous one
+    assert np.array_equal(per_path["n_steps"].to_numpy(),
+                          per_path["end_step"].to_numpy() - per_path["join_step"].to_numpy())
+    assert per_path["join_step"][0] == -1
+    assert per_path["n_steps"].sum() < per_path["end_step"].sum() / 4  # compact
     # end points: every step whose logged mode prob is > 0.6, and the last step
     mode_p = trace.beliefs.group_by("step").agg(pl.col("prob").max()).sort("step")["prob"]
     expected = np.flatnonzero(mode_p.to_numpy().astype(np.float64) > vt.DEFAULT_THRESHOLD)
@@ -244,7 +249,9 @@ def test_runs_round_trip(model: Model, trace: Trace, runs: pl.DataFrame) -> None
     odd = np.split(vt.backtrack_many(tr, odd_ends, odd_states), np.cumsum(odd_ends + 1)[:-1])
     for e, s, piece in zip(odd_ends, odd_states, odd, strict=True):
         assert np.array_equal(piece, vt.backtrack(tr, int(e), int(s)))
-    assert np.array_equal(rebuilt[3], runs["state"].to_numpy())
+    assert not np.array_equal(rebuilt[3], runs["state"].to_numpy())  # the table is compact:
+    compact = vt.runs_from_paths(flat, ends, first=vt.join_steps(flat, ends) + 1)
+    assert np.array_equal(compact[3], runs["state"].to_numpy())
 
 
 def test_deterministic(model: Model, trace: Trace, runs: pl.DataFrame) -> None:
@@ -401,8 +408,11 @@ def test_bad_input_is_named(model: Model, trace: Trace) -> None:
     runs = vt.viterbi_paths(model, trace.steps, trace.beliefs)
     with pytest.raises(SchemaError, match="no path 99999"):
         vt.runs_to_states(runs, 99999)
-    holed = runs.filter(~((pl.col("path") == 3) & (pl.col("start_step") == 1)))
-    with pytest.raises(SchemaError, match="path 3: runs do not tile"):
-        vt.runs_to_states(holed, 3)
-    with pytest.raises(SchemaError, match="runs do not tile"):
+    counts = runs.group_by("path").len().sort("path")
+    p = int(counts.filter(pl.col("len") >= 2)["path"][0])  # a path of several runs
+    second = runs.filter(pl.col("path") == p)["start_step"][1]
+    holed = runs.filter(~((pl.col("path") == p) & (pl.col("start_step") == second)))
+    with pytest.raises(SchemaError, match=f"runs of path {p} do not tile"):
+        vt.runs_to_states(holed, p)
+    with pytest.raises(SchemaError, match="do not tile"):
         vt.runs_to_all_states(holed)
