@@ -30,7 +30,17 @@ from scipy.sparse import csgraph
 from pipeline import paths
 from pipeline.datasets import RunSpec
 from pipeline.errors import SitcostError
-from pipeline.pomdp import ACTIONS, FEATURES, FORWARD, LEFT, RIGHT, STOP, Model, compile_world
+from pipeline.pomdp import (
+    ACTIONS,
+    FEATURES,
+    FORWARD,
+    LEFT,
+    RIGHT,
+    STOP,
+    Model,
+    compile_world,
+    obs_code,
+)
 from pipeline.trace import TraceMeta, TraceWriter
 from pipeline.world import World, load_world, parse_world
 
@@ -41,7 +51,8 @@ OFF_ROUTE_COST = 8.0  # cost per cell step off the route: off-route cells head b
 BELIEF_FLOOR = 1e-4  # the logged belief keeps states at least this likely
 JITTER_SIGMA = 0.1  # lognormal sigma of step durations
 AROUND = 4  # a vote to turn around: executed as two turn_left steps
-COMMIT_STEPS = 4  # after turning around, no new turn-around vote counts for this many steps
+COMMIT_MAX = 40  # after turning around, turn-around votes wait for a landmark or this many steps
+PLAIN_CORRIDOR = obs_code(0, 1, 0)  # wall left, opening ahead, wall right: no landmark
 # vote for (desired heading - heading) mod 4: forward, left, around, right
 VOTE_FOR = np.array([FORWARD, LEFT, AROUND, RIGHT], dtype=np.int64)
 
@@ -172,26 +183,31 @@ class Pilot:
     """The navigation module's action choice: a belief-weighted vote, with a turn-around macro.
 
     Each state votes with its probability; the choice with the most mass wins (ties: the lower
-    code). A turn-around is two turn_left steps, and for COMMIT_STEPS steps after it no new
-    turn-around vote counts: without this commitment a belief split between "before" and "past"
-    a junction in a featureless corridor makes the robot shuttle back and forth forever.
+    code). A turn-around is two turn_left steps; after it, turn-around votes do not count until
+    the robot sees a landmark (any observation but a plain corridor's wall-opening-wall) or
+    COMMIT_MAX steps pass. Without this commitment a belief split between "before" and "past" a
+    junction in a featureless corridor makes the robot shuttle back and forth forever; with it
+    the robot keeps going until something tells it where it is.
     """
 
     pending_left: bool = False
-    no_around_until: int = -1
+    committed_since: int = -1  # step of the turn-around's second turn, -1 when not committed
 
-    def action(self, k: int, votes_of: np.ndarray, belief: np.ndarray) -> int:
-        """The action of step k (FORWARD, LEFT, RIGHT or STOP) from the belief b_{k-1}."""
+    def action(self, k: int, votes_of: np.ndarray, belief: np.ndarray, last_obs: int) -> int:
+        """The action of step k (FORWARD, LEFT, RIGHT or STOP) from b_{k-1} and o_{k-1}."""
         if self.pending_left:
             self.pending_left = False
             return LEFT
+        if self.committed_since >= 0 and (
+                last_obs != PLAIN_CORRIDOR or k - self.committed_since > COMMIT_MAX):
+            self.committed_since = -1
         votes = np.bincount(votes_of, weights=belief, minlength=5)
-        if k < self.no_around_until:
+        if self.committed_since >= 0:
             votes[AROUND] = -1.0
         choice = int(np.argmax(votes))
         if choice == AROUND:
             self.pending_left = True
-            self.no_around_until = k + 2 + COMMIT_STEPS
+            self.committed_since = k + 1
             return LEFT
         return choice
 
@@ -405,7 +421,7 @@ def run_steps(model: Model, run: RunSpec, rng: np.random.Generator, stops: list[
     while True:
         k += 1
         leg_steps += 1
-        action = pilot.action(k, leg.votes_of, belief)
+        action = pilot.action(k, leg.votes_of, belief, obs)
         now = run.start + timedelta(microseconds=(t_ns - start_ns) // 1000)
         slow = float(env.cell_slowdowns(now)[s // 4])
         s = sampled_state(kin, model, action, s, float(rng.random()))
