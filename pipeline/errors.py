@@ -38,3 +38,7 @@ class QueryRefused(SitcostError):
 
 class GridMapError(SitcostError):
     """A grid map or scenario file (or a map spec) is malformed."""
+
+
+class ClusterError(SitcostError):
+    """A Dask scheduler spec is malformed, or the scheduler cannot be reached."""
