@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import orjson
 import polars as pl
+import pyarrow as pa
 
 from pipeline import tables
 from pipeline.errors import SchemaError, TraceError
@@ -65,8 +66,13 @@ def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
     except KeyError as exc:
         raise TraceError(contents.path, f"unknown or missing action/feature value {exc}") from exc
     cols = {k: [_field(contents, "/nav/situation", i, k) for i in range(n)]
-            for k in ("commanded_speed_cm_s", "measured_speed_cm_s", "goal", "leg", "route",
+            for k in ("commanded_speed_cm_s", "measured_speed_cm_s", "goal", "leg",
                       "prior_arc")}
+    routes = [_field(contents, "/nav/situation", i, "route") for i in range(n)]
+    offsets = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum([len(r) for r in routes], out=offsets[1:])
+    flat = np.fromiter((a for r in routes for a in r), dtype=np.int32, count=int(offsets[-1]))
+    route = pl.Series("route", pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat)))
     dt = np.diff(t_ns, prepend=t_ns[0]) / 1e9
     if (dt < 0).any():
         raise TraceError(contents.path, "/nav/situation: log times go backwards")
@@ -81,9 +87,9 @@ def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
         "commanded_speed_cm_s": cols["commanded_speed_cm_s"],
         "measured_speed_cm_s": cols["measured_speed_cm_s"],
         "goal": [str(g) for g in cols["goal"]], "leg": cols["leg"],
-        "prior_arc": cols["prior_arc"], "route": cols["route"],
+        "prior_arc": cols["prior_arc"], "route": route,
         "time_of_day_s": day_s.astype(np.int32), "day_of_week": dow.astype(np.int8),
-    }, schema_overrides={"route": pl.List(pl.Int32)})
+    })
 
 
 def beliefs_table(contents: TraceContents, n: int) -> pl.DataFrame:

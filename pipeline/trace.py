@@ -9,15 +9,20 @@ Files are chunked, zstd-compressed, indexed, with CRCs; written to a temporary n
 
 from __future__ import annotations
 
+import io
 import os
 import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import lz4.frame
 import orjson
-from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -154,9 +159,53 @@ class TraceContents:
     partial: str | None = None  # why reading stopped early, when the file is truncated/corrupt
 
 
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
 def _records(path: Path, stream: IO[bytes]) -> Iterator[object]:
-    reader = StreamReader(stream, validate_crcs=True)
-    yield from reader.records
+    """The file's records in order, chunks broken up by _chunk_records (CRCs checked)."""
+    reader = StreamReader(stream, validate_crcs=True, emit_chunks=True)
+    for rec in reader.records:
+        if isinstance(rec, Chunk):
+            yield from _chunk_records(rec)
+        else:
+            yield rec
+
+
+def _chunk_records(chunk: Chunk) -> Iterator[object]:
+    """The records of one chunk: messages as (channel id, log time, data) tuples.
+
+    The mcap reader parses every field through a stream object; ingest reads messages by the
+    million, so message records are unpacked here directly from the decompressed bytes (about
+    3x faster). Schemas and channels still go through the mcap record classes.
+    """
+    if chunk.compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompress(chunk.data,
+                                                       max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError(f"chunk crc expected {chunk.uncompressed_crc}, "
+                         f"calculated {zlib.crc32(data)}")
+    pos, n = 0, len(data)
+    while pos < n:
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        body, end = pos + 9, pos + 9 + length
+        if end > n:
+            raise ValueError("a record runs past the end of its chunk")
+        if op == 0x05:
+            ch, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, body)
+            yield (ch, log_time, data[body + _MESSAGE_HEAD.size : end])
+        elif op == 0x03:
+            yield Schema.read(ReadDataStream(io.BytesIO(data[body:end])))
+        elif op == 0x04:
+            yield Channel.read(ReadDataStream(io.BytesIO(data[body:end])))
+        pos = end
 
 
 def read_trace(path: Path, *, salvage: bool = True) -> TraceContents:
@@ -191,18 +240,20 @@ def read_trace(path: Path, *, salvage: bool = True) -> TraceContents:
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
                     channels[rec.id] = _check_channel(path, rec, schemas)
-                elif isinstance(rec, Message):
-                    if rec.channel_id not in channels:
-                        raise TraceError(path, f"message on undeclared channel {rec.channel_id}")
-                    topic = channels[rec.channel_id][0]
+                elif isinstance(rec, tuple | Message):
+                    ch, log_time, data = ((rec.channel_id, rec.log_time, rec.data)
+                                          if isinstance(rec, Message) else rec)
+                    if ch not in channels:
+                        raise TraceError(path, f"message on undeclared channel {ch}")
+                    topic = channels[ch][0]
                     if not topic:
                         continue  # a foreign extra channel
                     try:
-                        messages[topic].append(orjson.loads(rec.data))
+                        messages[topic].append(orjson.loads(data))
                     except orjson.JSONDecodeError as exc:
                         raise TraceError(path, f"undecodable JSON message on {topic} "
-                                         f"(sequence {rec.sequence})") from exc
-                    log_times[topic].append(rec.log_time)
+                                         f"(message {len(messages[topic])})") from exc
+                    log_times[topic].append(log_time)
                 elif isinstance(rec, Metadata) and rec.name == META_NAME:
                     meta_rec = dict(rec.metadata)
                 elif isinstance(rec, Attachment) and rec.name == WORLD_ATTACHMENT:
