@@ -1,7 +1,7 @@
 """A real events dataset on wean-lobby with a known situation pattern, for the learning tests.
 
 Every lobby arc takes ~4x as long on weekdays 11:30-13:30 and ~1x otherwise (x lognormal noise);
-arcs 12 and 13 (the straight way through) have many events, the other lobby arcs fewer; corridor
+arcs 12 and 13 (the straight way through) have the most events; corridor
 arcs are always ~1; arcs 40 and 41 have too few events for a tree. Written with
 pipeline.tables.write_partition over several traces, plus recovery events that must be ignored.
 """
@@ -21,11 +21,12 @@ from pipeline.world import World, load_world
 LUNCH = (11 * 3600 + 1800, 13 * 3600 + 1800)
 START = datetime(2025, 3, 3, tzinfo=UTC)  # a Monday
 DAYS = 21
-COUNTS = {12: 400, 13: 400, **{a: 60 for a in (10, 11, 14, 15, 16, 17, 18, 19, 20, 21)},
+COUNTS = {12: 400, 13: 400, **{a: 150 for a in (10, 11, 14, 15, 16, 17, 18, 19, 20, 21)},
           **{a: 40 for a in (1, 2, 3, 4, 5, 30, 31, 32, 33, 34, 50, 51, 52, 53)},
           40: 10, 41: 10}
 SPARSE = (40, 41)
 TRACES = 5
+HOURS = (8, 17)  # events happen between these hours
 
 
 def world() -> World:
@@ -53,7 +54,7 @@ def events_frame(seed: int = 0) -> pl.DataFrame:
         nbrs = [-1, *_neighbours(w, arc)]
         for _ in range(n):
             when = START + timedelta(days=int(rng.integers(DAYS)),
-                                     seconds=int(rng.integers(7 * 3600, 19 * 3600)))
+                                     seconds=int(rng.integers(HOURS[0] * 3600, HOURS[1] * 3600)))
             weight = true_weight(w.arcs[arc].type, when) * float(rng.lognormal(0.0, 0.1))
             rows.append(_row(w, arc, weight, when, rng, nbrs, "traversal"))
     for _ in range(30):  # detours on arc 12 at night: huge weights the query must skip

@@ -56,10 +56,10 @@ def test_training_set_leaves_out_sparse_arcs_and_recoveries(dp: DataPaths) -> No
 
 
 def test_min_events_is_a_bound_parameter(dp: DataPaths) -> None:
-    ts = db.query(dp, "training_set", min_events=100, half_life_days=None)
+    ts = db.query(dp, "training_set", min_events=200, half_life_days=None)
     assert set(ts["arc"]) == {12, 13}
-    left = db.query(dp, "arc_events", min_events=100).filter(~pl.col("kept"))
-    assert set(left["arc"]) == {a for a, n in le.COUNTS.items() if n < 100}
+    left = db.query(dp, "arc_events", min_events=200).filter(~pl.col("kept"))
+    assert set(left["arc"]) == {a for a, n in le.COUNTS.items() if n < 200}
 
 
 def test_half_life_weights_older_events_less(dp: DataPaths) -> None:

@@ -113,7 +113,8 @@ def test_train_all_is_reproducible_and_reports(dp: DataPaths, tmp_path: Path) ->
     assert {p: p.read_bytes() for p in again.files} == snapshot
     assert first.arcs_with_trees == 26 and first.arcs_left_out == le.SPARSE
     assert (first.events_min, first.events_max) == (40, 400)
-    assert 1 <= first.mean_leaves <= 4 and first.mean_nodes == pytest.approx(2 * first.mean_leaves - 1)
+    assert 1 <= first.mean_leaves <= 4
+    assert first.mean_nodes == pytest.approx(2 * first.mean_leaves - 1)
     doc = orjson.loads((dp.trees / "arc-12.json").read_bytes())
     assert len(doc["cv"]["alphas"]) == len(doc["cv"]["mean_mse"]) == len(doc["cv"]["leaves"])
     assert doc["chosen"]["leaves"] == doc["cv"]["leaves"][doc["chosen"]["index"]]
@@ -121,13 +122,13 @@ def test_train_all_is_reproducible_and_reports(dp: DataPaths, tmp_path: Path) ->
 
 def test_fewer_trees_remove_stale_tree_files(dp: DataPaths) -> None:
     train.train_all(dp, min_events=25)
-    result = train.train_all(dp, min_events=100)
+    result = train.train_all(dp, min_events=200)
     assert sorted(p.name for p in dp.trees.glob("*.json")) == ["arc-12.json", "arc-13.json"]
     assert result.arcs_with_trees == 2
 
 
 def test_age_weighting_changes_the_sample_weights(dp: DataPaths) -> None:
-    result = train.train_all(dp, min_events=100, half_life_days=3.0)
+    result = train.train_all(dp, min_events=200, half_life_days=3.0)
     doc = orjson.loads((dp.trees / "arc-12.json").read_bytes())
     assert result.arcs_with_trees == 2
     assert doc["nodes"]["sample_weight"][0] < doc["nodes"]["events"][0]  # support >= 1 each

@@ -1,0 +1,86 @@
+"""A* with learned costs: through the lobby at 09:00, around it at lunch; optimal, admissible."""
+
+from __future__ import annotations
+
+import itertools
+from datetime import datetime
+
+import lobby_events as le
+import networkx as nx
+import pytest
+
+from pipeline import train
+from pipeline.costs import CostLookup
+from pipeline.planner import NoRoute, Planner
+from pipeline.world import load_world
+
+WED = datetime(2025, 3, 12)
+LOBBY_WAY = [5, 12, 13, 30]
+BYPASS = [50, 51, 52, 53]
+
+
+@pytest.fixture(scope="module")
+def planner(tmp_path_factory: pytest.TempPathFactory) -> Planner:
+    dp = le.write_dataset(tmp_path_factory.mktemp("lobby"))
+    train.train_all(dp, min_events=25, seed=0)
+    return Planner(le.world(), CostLookup.load(dp.costs), speed_cm_s=35.0)
+
+
+def contains(route: list[int], part: list[int]) -> bool:
+    return any(route[i:i + len(part)] == part for i in range(len(route)))
+
+
+def test_through_the_lobby_in_the_morning_around_it_at_lunch(planner: Planner) -> None:
+    morning = planner.plan("O1", "O4", WED.replace(hour=9))
+    lunch = planner.plan("O1", "O4", WED.replace(hour=12))
+    assert contains(morning.arcs, LOBBY_WAY) and not set(BYPASS) & set(morning.arcs)
+    assert contains(lunch.arcs, BYPASS) and not {a for a in lunch.arcs if 10 <= a <= 21}
+    assert morning.nodes[0] == "O1" and morning.nodes[-1] == "O4"
+    assert lunch.weights[12] > 3.5 and morning.weights[12] < 1.2
+    saturday = planner.plan("O1", "O4", datetime(2025, 3, 15, 12))
+    assert contains(saturday.arcs, LOBBY_WAY)
+
+
+def test_without_a_lookup_the_shortest_way(planner: Planner) -> None:
+    plain = Planner(planner.world, None, speed_cm_s=35.0)
+    route = plain.plan("O1", "O4", WED.replace(hour=12))
+    assert contains(route.arcs, LOBBY_WAY)
+    assert route.expected_s == pytest.approx(
+        sum(planner.world.arcs[a].length for a in route.arcs) * 100 / 35.0)
+
+
+def dijkstra_costs(planner: Planner, when: datetime, goal: str) -> dict[str, float]:
+    weights, _ = planner.situation_weights(when, goal, -1)
+    cost = planner.arc_costs(weights)
+    return nx.single_source_dijkstra_path_length(
+        planner.graph, goal, weight=lambda u, v, d: min(cost[a] for a in d["arcs"]))
+
+
+@pytest.mark.parametrize("hour", [9, 12])
+def test_heuristic_is_admissible(planner: Planner, hour: int) -> None:
+    when = WED.replace(hour=hour)
+    for goal in ("O4", "O8", "N2", "A0"):
+        weights, _ = planner.situation_weights(when, goal, -1)
+        h = planner.heuristic(goal, weights)
+        exact = dijkstra_costs(planner, when, goal)
+        assert all(h[n] <= exact[n] + 1e-9 for n in exact)
+        assert h[goal] == 0.0
+
+
+@pytest.mark.parametrize("hour", [9, 12])
+def test_astar_cost_equals_dijkstra(planner: Planner, hour: int) -> None:
+    when = WED.replace(hour=hour)
+    stops = ["A0", "O1", "O3", "O4", "O6b", "O7", "O8", "N2", "B4"]
+    for start, goal in itertools.permutations(stops, 2):
+        plan = planner.plan(start, goal, when)
+        assert plan.expected_s == pytest.approx(dijkstra_costs(planner, when, goal)[start])
+        assert plan.arcs == planner.plan_route(planner.world, start, goal, when)
+
+
+def test_bad_requests_raise_no_route(planner: Planner) -> None:
+    with pytest.raises(NoRoute, match="no node 'X1'"):
+        planner.plan("O1", "X1", WED)
+    other = load_world("wean-lobby")
+    object.__setattr__(other, "hash", "0" * 16)
+    with pytest.raises(NoRoute, match="planner built for world"):
+        planner.plan_route(other, "O1", "O4", WED)
