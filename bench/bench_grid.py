@@ -5,7 +5,7 @@ only) and included (planner + env.step), A* expansions per second and per decisi
 ratio against a pure-Python SA* (heapq, dicts, the same rules) measured in the same run on a
 subset of the same episodes. Runs on one core (no worker processes).
 
-    .venv/bin/python bench/bench_grid.py [--seeds 10] [--k 100] [--baseline-episodes 6]
+    .venv/bin/python bench/bench_grid.py [--seeds 20] [--k 100] [--baseline-episodes 15]
 """
 
 from __future__ import annotations
@@ -136,9 +136,9 @@ def measure(instances: list[Instance], planner: str) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=10, help="seeds per map (default: 10)")
+    ap.add_argument("--seeds", type=int, default=20, help="seeds per map (default: 20)")
     ap.add_argument("--k", type=int, default=100, help="stochastic obstacles (default: 100)")
-    ap.add_argument("--baseline-episodes", type=int, default=6, help="episodes for pure Python")
+    ap.add_argument("--baseline-episodes", type=int, default=15, help="episodes for pure Python")
     args = ap.parse_args()
     maps = load_scaled_maps()
     square = [maps[n] for n in TEST_MAPS if maps[n].shape == (64, 64)]
