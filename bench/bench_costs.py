@@ -31,7 +31,7 @@ from pipeline.planner import Planner
 from pipeline.world import World, load_world
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import machine  # noqa: E402
+from common import machine
 
 START = datetime(2025, 6, 2, tzinfo=UTC)  # a Monday
 DAYS = 14

@@ -16,6 +16,7 @@ import polars as pl
 import pyarrow as pa
 
 from pipeline import paths, tables
+from pipeline.costs import leaf_schema
 from pipeline.paths import DataPaths
 
 PARTITIONED = ("traces", "steps", "beliefs", "truth", "viterbi", "events", "recoveries", "rejects")
@@ -45,9 +46,6 @@ def _partitioned_view(con: duckdb.DuckDBPyConnection, table: str, folder: Path) 
 
 
 def _costs_view(con: duckdb.DuckDBPyConnection, file: Path) -> None:
-    # Imported here: costs imports nothing of db, but keeps db importable without the schema.
-    from pipeline.costs import leaf_schema
-
     if file.is_file():
         con.sql(_FILE_SQL, params={"file": str(file)}).create_view("costs")
     else:

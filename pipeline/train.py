@@ -48,6 +48,7 @@ class CVCurve:
     leaves: np.ndarray  # leaves of the subtree of the full data
     mean_mse: np.ndarray  # mean over folds of the weighted held-out MSE
     std_mse: np.ndarray  # standard deviation over folds
+    folds: int  # folds actually used (0: no CV, a one-leaf tree)
 
 
 @dataclass(frozen=True)
@@ -218,21 +219,24 @@ def _cv_curve(X: np.ndarray, y: np.ndarray, w: np.ndarray, full: DecisionTreeReg
     k = min(folds, y.size)
     if k < 2 or alphas.size == 1:
         zeros = np.zeros(alphas.size)
-        return CVCurve(alphas, leaves, zeros, zeros)
+        return CVCurve(alphas, leaves, zeros, zeros, 0)
     errs = []
     for fit_i, test_i in KFold(n_splits=k, shuffle=True, random_state=seed).split(X):
         fold = _tree(seed).fit(X[fit_i], y[fit_i], sample_weight=w[fit_i])
         errs.append(heldout_mse(fold, alphas, X[test_i], y[test_i], w[test_i]))
     e = np.array(errs)
-    return CVCurve(alphas, leaves, e.mean(axis=0), e.std(axis=0, ddof=1))
+    return CVCurve(alphas, leaves, e.mean(axis=0), e.std(axis=0, ddof=1), k)
 
 
-def chosen_index(curve: CVCurve, one_se: bool, folds: int) -> int:
-    """The lowest mean CV error (the smaller tree on ties), or the 1-SE rule's smallest tree."""
+def chosen_index(curve: CVCurve, one_se: bool) -> int:
+    """The lowest mean CV error (the smaller tree on ties), or the 1-SE rule's smallest tree.
+
+    One standard error = std over folds / sqrt(folds) at the minimum (Breiman et al. 1984).
+    """
     best = int(np.flatnonzero(curve.mean_mse == curve.mean_mse.min())[-1])
-    if not one_se:
+    if not one_se or curve.folds < 2:
         return best
-    limit = curve.mean_mse[best] + curve.std_mse[best] / np.sqrt(folds)
+    limit = curve.mean_mse[best] + curve.std_mse[best] / np.sqrt(curve.folds)
     return int(np.flatnonzero(curve.mean_mse <= limit)[-1])
 
 
@@ -245,7 +249,7 @@ def fit_arc_tree(X: pl.DataFrame, y: np.ndarray, sample_weight: np.ndarray, *, s
     Xm = _matrix(X, cats)
     full = _tree(seed).fit(Xm, y, sample_weight=w)
     curve = _cv_curve(Xm, y, w, full, seed, folds)
-    k = chosen_index(curve, one_se, folds)
+    k = chosen_index(curve, one_se)
     model = _tree(seed, float(curve.alphas[k])).fit(Xm, y, sample_weight=w)
     x32 = Xm.astype(np.float32).astype(np.float64)
     ranges = {f: (float(x32[:, FEATURES.index(f)].min()), float(x32[:, FEATURES.index(f)].max()))
@@ -315,7 +319,8 @@ def tree_doc(arc: int, fitted: FittedTree, seed: int, folds: int) -> dict[str, A
         "params": {"criterion": "squared_error", "min_samples_split": MIN_SPLIT,
                    "min_samples_leaf": MIN_LEAF, "folds": folds, "seed": seed,
                    "rule": "one_se" if fitted.one_se else "min_cv"},
-        "cv": {"alphas": fitted.curve.alphas.tolist(), "leaves": fitted.curve.leaves.tolist(),
+        "cv": {"folds": fitted.curve.folds, "alphas": fitted.curve.alphas.tolist(),
+               "leaves": fitted.curve.leaves.tolist(),
                "mean_mse": fitted.curve.mean_mse.tolist(),
                "std_mse": fitted.curve.std_mse.tolist()},
         "chosen": {"index": fitted.chosen, "alpha": float(fitted.curve.alphas[fitted.chosen]),

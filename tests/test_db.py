@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import lobby_events as le
+import numpy as np
 import polars as pl
 import pytest
 
@@ -48,7 +49,7 @@ def test_training_set_leaves_out_sparse_arcs_and_recoveries(dp: DataPaths) -> No
     counts = ts.group_by("arc").len()
     assert set(counts["arc"]) == {a for a, n in le.COUNTS.items() if n >= 25}
     assert dict(counts.iter_rows()) == {a: n for a, n in le.COUNTS.items() if n >= 25}
-    assert ts["weight"].max() < 10  # the recovery events (weight 30) are not training data
+    assert ts["weight"].to_numpy().max() < 10  # the recovery events (weight 30) are not training data
     assert set(FEATURES) <= set(ts.columns)
     assert (ts["sample_weight"] == ts["support"].cast(pl.Float64)).all()
     assert ts.select(["arc", "trace", "event"]).equals(ts.select(["arc", "trace", "event"]).sort(
@@ -64,7 +65,7 @@ def test_min_events_is_a_bound_parameter(dp: DataPaths) -> None:
 
 def test_half_life_weights_older_events_less(dp: DataPaths) -> None:
     ts = db.query(dp, "training_set", min_events=25, half_life_days=7.0)
-    factor = ts["sample_weight"] / ts["support"]
-    expect = 0.5 ** (ts["age_days"] / 7.0)
-    assert (factor - expect).abs().max() < 1e-12
+    factor = (ts["sample_weight"] / ts["support"]).to_numpy()
+    expect = 0.5 ** (ts["age_days"].to_numpy() / 7.0)
+    assert np.abs(factor - expect).max() < 1e-12
     assert factor.max() <= 1.0 and factor.min() < 0.25  # three weeks of data

@@ -52,8 +52,9 @@ def test_without_a_lookup_the_shortest_way(planner: Planner) -> None:
 def dijkstra_costs(planner: Planner, when: datetime, goal: str) -> dict[str, float]:
     weights, _ = planner.situation_weights(when, goal, -1)
     cost = planner.arc_costs(weights)
-    return nx.single_source_dijkstra_path_length(
+    lengths = nx.single_source_dijkstra_path_length(
         planner.graph, goal, weight=lambda u, v, d: min(cost[a] for a in d["arcs"]))
+    return {str(n): float(t) for n, t in lengths.items()}
 
 
 @pytest.mark.parametrize("hour", [9, 12])

@@ -132,3 +132,11 @@ def test_age_weighting_changes_the_sample_weights(dp: DataPaths) -> None:
     doc = orjson.loads((dp.trees / "arc-12.json").read_bytes())
     assert result.arcs_with_trees == 2
     assert doc["nodes"]["sample_weight"][0] < doc["nodes"]["events"][0]  # support >= 1 each
+
+
+def test_one_se_rule_on_a_known_curve() -> None:
+    curve = train.CVCurve(alphas=np.array([0.0, 1.0, 2.0, 3.0]), leaves=np.array([9, 5, 3, 1]),
+                          mean_mse=np.array([1.0, 0.9, 0.95, 2.0]),
+                          std_mse=np.full(4, 0.3), folds=9)  # one SE = 0.3 / 3 = 0.1
+    assert train.chosen_index(curve, one_se=False) == 1
+    assert train.chosen_index(curve, one_se=True) == 2
