@@ -11,19 +11,25 @@ from a sample, or measured with --paper-full.
 
 from __future__ import annotations
 
-import argparse
 import os
-import platform
-import tempfile
-import time
-from multiprocessing import Pool
-from pathlib import Path
 
-import numpy as np
+# one BLAS thread: the dense baseline must not be slowed by thread oversubscription on a
+# shared machine (the simulator itself uses no BLAS)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from pipeline import paths
-from pipeline.datasets import RunSpec, load_recipe, runs
-from pipeline.simulate import kinematics, run_model, simulate_run, simulate_trace, write_trace
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from multiprocessing import Pool  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from pipeline import paths  # noqa: E402
+from pipeline.datasets import RunSpec, load_recipe, runs  # noqa: E402
+from pipeline.simulate import kinematics, run_model, simulate_run, simulate_trace, write_trace  # noqa: E402
 
 
 def cpu_model() -> str:

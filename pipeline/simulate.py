@@ -6,10 +6,21 @@ update with the compiled POMDP), follows the route of each leg by a belief-weigh
 the action each state would take, and logs belief, action, observation and situation. The
 simulator samples the true state from the same model and logs it on ``/truth/pose``.
 
-Step k = 0 is a "stop" at the start (belief: the start cell, heading unknown). At step k >= 1 the
-module picks a_k from b_{k-1}; the true state moves s_k ~ trans[a_k][s_{k-1}]; o_k is drawn from
-obs_lik[s_k]; b_k = normalise(obs_lik[:, o_k] * trans[a_k].T @ b_{k-1}). Step k takes the wall-
-clock time of its action, slowed down by the obstacles where the robot truly is when it starts.
+Step semantics (a contract of the later stages):
+- Step 0 is a "stop" at the start: b_0 = normalise(uniform over the start cell's 4 headings x
+  obs_lik[:, o_0]); the true heading is drawn at random.
+- Step k >= 1: the module picks a_k from b_{k-1}; the true state moves s_k ~ trans[a_k][s_{k-1}];
+  o_k is drawn from obs_lik[s_k]; b_k = normalise(obs_lik[:, o_k] * trans[a_k].T @ b_{k-1}).
+- t_k = t_{k-1} + duration of step k: forward 100 / speed s x slowdown x jitter, turn turn_s x
+  jitter, stop stop_s (jitter lognormal, sigma 0.1). The slowdown is that of the cell the robot
+  truly leaves (s_{k-1}) at t_{k-1}; ``/truth/pose`` step k reports that same factor.
+- Cell slowdown: interior cell of arc a = the *product* of the active schedule rules whose area
+  holds a and of a's random obstacle; node cell = the minimum over the arcs meeting there.
+- ``prior_arc`` at step k: the last route arc whose end node the most likely state of b_k has
+  reached (route progress only moves forward); it carries over from the previous leg, so it is
+  -1 only before the first arc of the first leg is completed.
+- A leg ends on a "stop" with belief mass >= 0.5 on the goal cell; a leg that takes more than
+  6 x its route length (m) + 50 steps fails and ends the run (metadata ``outcome``).
 """
 
 from __future__ import annotations
