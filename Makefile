@@ -18,6 +18,12 @@ INSTALLED := $(VENV)/.installed
 RAW_DONE := $(DATA)/raw/.complete
 PROCESSED := $(DATA)/.stamps/processed
 RAW_FILES = $(wildcard $(DATA)/raw/*.mcap)
+# The listing of raw files (name, size, mtime), rewritten only when it changes: a trace copied in
+# with an old mtime still counts as new.
+RAW_LIST := $(DATA)/.stamps/raw.list
+_ := $(shell mkdir -p $(DATA)/.stamps && find $(DATA)/raw -maxdepth 1 -name '*.mcap' \
+	-printf '%f %s %T@\n' 2>/dev/null | sort > $(RAW_LIST).new; \
+	cmp -s $(RAW_LIST).new $(RAW_LIST) && rm -f $(RAW_LIST).new || mv -f $(RAW_LIST).new $(RAW_LIST))
 
 .PHONY: all help venv data process eval test lint typecheck check bench paper noisy grid-eval clean distclean
 
@@ -45,11 +51,11 @@ $(RAW_DONE): $(INSTALLED) datasets/recipes/$(DATASET).yaml $(wildcard datasets/w
 
 process: $(PROCESSED) ## ingest, Viterbi paths and traversal events for new or changed traces
 
-# $? is the raw files newer than the stamp: only their work is done (and each stage
-# still checks its own manifest, so an interrupted run resumes where it stopped).
-$(PROCESSED): $(INSTALLED) $(RAW_FILES)
+# Runs when a raw file is new or changed; each stage of each trace then checks its own manifest,
+# so only new or changed traces cost work, and an interrupted run resumes where it stopped.
+$(PROCESSED): $(INSTALLED) $(RAW_LIST) $(RAW_FILES)
 	@mkdir -p $(@D)
-	$(SITCOST) process --jobs $(JOBS) $(filter %.mcap,$?)
+	$(SITCOST) process --jobs $(JOBS)
 	@touch $@
 
 eval: process ## recovery accuracy against ground truth -> reports/recovery.json

@@ -10,8 +10,6 @@ from __future__ import annotations
 import statistics
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +22,7 @@ from pipeline.catalog import ingested_traces, trace_model, trace_row
 from pipeline.manifest import read_manifest, write_atomic
 from pipeline.paths import DataPaths
 from pipeline.traversals import Blame, CellRoutes, events_table, merge_paths, path_traversals
+from pipeline.workers import parallel_map
 
 METHODS = ("viterbi", "naive")
 
@@ -135,11 +134,7 @@ def evaluate_recovery(dp: DataPaths, out: Path | None = None, jobs: int = 1) -> 
     traces = ingested_traces(dp)
     t0 = time.perf_counter()
     work = [(dp, t) for t in traces]
-    if jobs > 1 and len(work) > 1:
-        with ProcessPoolExecutor(jobs, mp_context=get_context("fork")) as pool:
-            results = list(pool.map(_worker, work, chunksize=4))
-    else:
-        results = [_worker(w) for w in work]
+    results = list(parallel_map(_worker, work, jobs))
     per_trace = [r for r in results if r is not None]
     report = {"dataset": str(dp.root), **summarise(per_trace),
               "seconds": round(time.perf_counter() - t0, 1)}

@@ -39,10 +39,10 @@ def common_steps(contents: TraceContents) -> int:
         msgs = contents.messages[topic]
         for i in range(n):
             if msgs[i].get("step") != i:
-                raise TraceError(contents.path, f"{topic}: message {i} has step "
+                raise TraceError(contents.label, f"{topic}: message {i} has step "
                                  f"{msgs[i].get('step')!r}, expected {i} (out of order or gaps)")
     if n == 0:
-        raise TraceError(contents.path, "no complete step on all channels")
+        raise TraceError(contents.label, "no complete step on all channels")
     return n
 
 
@@ -50,7 +50,7 @@ def _field(contents: TraceContents, topic: str, i: int, name: str) -> Any:
     try:
         return contents.messages[topic][i][name]
     except KeyError as exc:
-        raise TraceError(contents.path, f"{topic}: message {i} lacks field {name!r}") from exc
+        raise TraceError(contents.label, f"{topic}: message {i} lacks field {name!r}") from exc
 
 
 def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
@@ -64,7 +64,7 @@ def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
         observation = [_FEATURE[o["left"]] * 9 + _FEATURE[o["front"]] * 3 + _FEATURE[o["right"]]
                        for o in obs[:n]]
     except KeyError as exc:
-        raise TraceError(contents.path, f"unknown or missing action/feature value {exc}") from exc
+        raise TraceError(contents.label, f"unknown or missing action/feature value {exc}") from exc
     cols = {k: [_field(contents, "/nav/situation", i, k) for i in range(n)]
             for k in ("commanded_speed_cm_s", "measured_speed_cm_s", "goal", "leg",
                       "prior_arc")}
@@ -75,7 +75,7 @@ def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
     route = pl.Series("route", pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat)))
     dt = np.diff(t_ns, prepend=t_ns[0]) / 1e9
     if (dt < 0).any():
-        raise TraceError(contents.path, "/nav/situation: log times go backwards")
+        raise TraceError(contents.label, "/nav/situation: log times go backwards")
     day_s = t_ns // 1_000_000_000 % 86400
     # 1970-01-01 was a Thursday (4 with Sunday = 0, as in the paper's events table).
     dow = (t_ns // 86_400_000_000_000 + 4) % 7
@@ -97,14 +97,14 @@ def beliefs_table(contents: TraceContents, n: int) -> pl.DataFrame:
     msgs = contents.messages["/nav/belief"][:n]
     lengths = [len(m["states"]) for m in msgs]
     if any(len(m["probs"]) != k for m, k in zip(msgs, lengths, strict=True)):
-        raise TraceError(contents.path, "/nav/belief: states and probs differ in length")
+        raise TraceError(contents.label, "/nav/belief: states and probs differ in length")
     step = np.repeat(np.arange(n, dtype=np.int32), lengths)
     state = np.fromiter((s for m in msgs for s in m["states"]), dtype=np.int32, count=len(step))
     prob = np.fromiter((p for m in msgs for p in m["probs"]), dtype=np.float32, count=len(step))
     sums = np.bincount(step, weights=prob, minlength=n)
     bad = np.flatnonzero(np.abs(sums - 1.0) > 1e-3)
     if bad.size:
-        raise TraceError(contents.path, f"/nav/belief: step {int(bad[0])} sums to "
+        raise TraceError(contents.label, f"/nav/belief: step {int(bad[0])} sums to "
                          f"{sums[bad[0]]:.4f}, not 1")
     return pl.DataFrame({"step": step, "state": state, "prob": prob}).sort(["step", "state"])
 
@@ -127,7 +127,7 @@ def truth_table(contents: TraceContents, n: int) -> pl.DataFrame | None:
 def traces_row(contents: TraceContents, n: int, has_truth: bool) -> pl.DataFrame:
     m = contents.meta
     return pl.DataFrame({
-        "file": [str(contents.path)], "kind": [m.kind], "world": [m.world],
+        "file": [contents.label], "kind": [m.kind], "world": [m.world],
         "world_hash": [m.world_hash], "model_hash": [m.model_hash], "seed": [m.seed],
         "start_ns": [m.start_ns], "n_steps": [n], "partial": [contents.partial is not None],
         "partial_reason": [contents.partial or ""], "has_truth": [has_truth],
@@ -136,7 +136,16 @@ def traces_row(contents: TraceContents, n: int, has_truth: bool) -> pl.DataFrame
     })
 
 
-def reject_row(path: Path, stage: str, reason: str, partial: bool) -> pl.DataFrame:
+def display_path(path: Path, dp: DataPaths) -> str:
+    """How tables and messages name an input: relative to the data root when inside it, so that
+    the same data in two places gives the same tables."""
+    try:
+        return str(Path(path).resolve().relative_to(dp.root.resolve()))
+    except ValueError:
+        return str(path)
+
+
+def reject_row(path: Path | str, stage: str, reason: str, partial: bool) -> pl.DataFrame:
     return pl.DataFrame({"file": [str(path)], "stage": [stage], "reason": [reason],
                          "partial": [partial]})
 
@@ -151,16 +160,17 @@ def _clear(dp: DataPaths, trace: str) -> None:
 def ingest_trace(path: Path, dp: DataPaths) -> Manifest:
     """Ingest one MCAP file into the dataset at dp; never raises for bad input."""
     trace = trace_id(path)
+    shown = display_path(path, dp)
     _clear(dp, trace)
     try:
-        contents = read_trace(path)
+        contents = read_trace(path, label=shown)
         n = common_steps(contents)
         steps = steps_table(contents, n)
         beliefs = beliefs_table(contents, n)
         truth = truth_table(contents, n)
     except (TraceError, SchemaError) as exc:
         tables.write_partition("rejects", dp.rejects, trace,
-                               reject_row(path, STAGE, _one_line(exc), False))
+                               reject_row(shown, STAGE, _one_line(exc), False))
         return write_and_return(dp, Manifest(STAGE, trace, "rejected", _one_line(exc)))
     if contents.world_text is not None:
         world_file = dp.worlds / f"{contents.meta.world_hash}.yaml"
@@ -175,7 +185,7 @@ def ingest_trace(path: Path, dp: DataPaths) -> Manifest:
     if contents.partial:
         status = "partial"
         tables.write_partition("rejects", dp.rejects, trace,
-                               reject_row(path, STAGE, f"{path}: salvaged {n} steps; "
+                               reject_row(shown, STAGE, f"{shown}: salvaged {n} steps; "
                                           f"{contents.partial}", True))
     return write_and_return(dp, Manifest(STAGE, trace, status, contents.partial or "",
                                          {"steps": n, "beliefs": beliefs.height}))

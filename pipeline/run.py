@@ -11,9 +11,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import polars as pl
@@ -25,6 +23,7 @@ from pipeline.ingest import ingest_trace, reject_row, trace_id
 from pipeline.manifest import Manifest, read_manifest, write_manifest
 from pipeline.paths import DataPaths
 from pipeline.traversals import Blame, CellRoutes, events_table, merge_paths, paths_traversals
+from pipeline.workers import parallel_map
 
 STAGES = ("ingest", "viterbi", "traversals")
 
@@ -147,13 +146,7 @@ def process_traces(dp: DataPaths, files: Iterable[Path], settings: Settings, job
     out: list[Manifest] = []
     t0 = time.perf_counter()
     work = [(dp, f, settings) for f in todo]
-    if jobs > 1 and len(todo) > 1:
-        ctx = get_context("forkserver" if sys.platform != "linux" else "fork")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-            results = pool.map(_worker, work, chunksize=1)
-            out.extend(_report(results, len(todo), t0, progress))
-    else:
-        out.extend(_report(map(_worker, work), len(todo), t0, progress))
+    out.extend(_report(parallel_map(_worker, work, jobs), len(todo), t0, progress))
     return out
 
 def _report(results: Iterable[tuple[str, list[Manifest], float]], total: int, t0: float,
@@ -198,19 +191,8 @@ def simulate_dataset(recipe: object, raw_dir: Path, traces: list[str] | None = N
     raw_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     work = [(r, raw_dir) for r in todo]
-    results: Iterable[tuple[str, float]]
-    if jobs > 1 and len(work) > 1:
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork"))
-        results = pool.map(_simulate_one, work, chunksize=1)
-    else:
-        pool = None
-        results = map(_simulate_one, work)
-    try:
-        for i, (trace, _) in enumerate(results, 1):
-            rate = i / max(time.perf_counter() - t0, 1e-9)
-            print(f"[{i}/{len(work)}] simulated {trace} ({rate:.1f} traces/s, "
-                  f"ETA {(len(work) - i) / rate:.0f} s)", file=sys.stderr, flush=True)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    for i, (trace, _) in enumerate(parallel_map(_simulate_one, work, jobs), 1):
+        rate = i / max(time.perf_counter() - t0, 1e-9)
+        print(f"[{i}/{len(work)}] simulated {trace} ({rate:.1f} traces/s, "
+              f"ETA {(len(work) - i) / rate:.0f} s)", file=sys.stderr, flush=True)
     return [raw_dir / f"{r.trace}.mcap" for r in todo]

@@ -157,6 +157,7 @@ class TraceContents:
     messages: dict[str, list[dict[str, Any]]]
     log_times: dict[str, list[int]]
     partial: str | None = None  # why reading stopped early, when the file is truncated/corrupt
+    label: str = ""  # how errors name the file
 
 
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
@@ -208,15 +209,17 @@ def _chunk_records(chunk: Chunk) -> Iterator[object]:
         pos = end
 
 
-def read_trace(path: Path, *, salvage: bool = True) -> TraceContents:
+def read_trace(path: Path, *, salvage: bool = True, label: str | None = None) -> TraceContents:
     """Read and check one trace.
 
     Raises TraceError naming the file and the fault: not MCAP, foreign profile or encoding,
     wrong or missing schemas, missing channels or metadata, undecodable messages. A file that
     breaks off after a good start (truncated, corrupt chunk) is salvaged up to the last readable
     record when ``salvage`` is set, with ``partial`` saying why; otherwise that is an error too.
+    ``label`` names the file in errors (default: the path as given).
     """
     path = Path(path)
+    name = label or str(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[str, str]] = {}  # channel id -> (topic, schema name)
     messages: dict[str, list[dict[str, Any]]] = {t: [] for t in TOPICS}
@@ -229,7 +232,7 @@ def read_trace(path: Path, *, salvage: bool = True) -> TraceContents:
     try:
         stream = open(path, "rb")  # noqa: SIM115
     except OSError as exc:
-        raise TraceError(path, f"cannot open ({exc.strerror})") from exc
+        raise TraceError(name, f"cannot open ({exc.strerror})") from exc
     with stream:
         try:
             for rec in _records(path, stream):
@@ -239,19 +242,19 @@ def read_trace(path: Path, *, salvage: bool = True) -> TraceContents:
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
-                    channels[rec.id] = _check_channel(path, rec, schemas)
+                    channels[rec.id] = _check_channel(name, rec, schemas)
                 elif isinstance(rec, tuple | Message):
                     ch, log_time, data = ((rec.channel_id, rec.log_time, rec.data)
                                           if isinstance(rec, Message) else rec)
                     if ch not in channels:
-                        raise TraceError(path, f"message on undeclared channel {ch}")
+                        raise TraceError(name, f"message on undeclared channel {ch}")
                     topic = channels[ch][0]
                     if not topic:
                         continue  # a foreign extra channel
                     try:
                         messages[topic].append(orjson.loads(data))
                     except orjson.JSONDecodeError as exc:
-                        raise TraceError(path, f"undecodable JSON message on {topic} "
+                        raise TraceError(name, f"undecodable JSON message on {topic} "
                                          f"(message {len(messages[topic])})") from exc
                     log_times[topic].append(log_time)
                 elif isinstance(rec, Metadata) and rec.name == META_NAME:
@@ -263,34 +266,34 @@ def read_trace(path: Path, *, salvage: bool = True) -> TraceContents:
         except Exception as exc:  # any failure of the reader itself means a corrupt file
             fault = _describe(exc)
             if not (salvage and seen_any and meta_rec is not None and messages["/nav/belief"]):
-                raise TraceError(path, fault) from exc
+                raise TraceError(name, fault) from exc
             partial = fault
     if not seen_any:
-        raise TraceError(path, "empty file")
+        raise TraceError(name, "empty file")
     if meta_rec is None:
-        raise TraceError(path, f"not a sitcost trace (profile {profile!r}, no {META_NAME} "
+        raise TraceError(name, f"not a sitcost trace (profile {profile!r}, no {META_NAME} "
                          "metadata)")
     missing = [t for t in REQUIRED_TOPICS if t not in {c[0] for c in channels.values()}]
     if missing:
-        raise TraceError(path, f"missing channels {', '.join(missing)}")
-    meta = TraceMeta.from_record(meta_rec, str(path))
-    return TraceContents(path, meta, world_text, messages, log_times, partial)
+        raise TraceError(name, f"missing channels {', '.join(missing)}")
+    meta = TraceMeta.from_record(meta_rec, name)
+    return TraceContents(path, meta, world_text, messages, log_times, partial, name)
 
 
-def _check_channel(path: Path, ch: Channel, schemas: dict[int, Schema]) -> tuple[str, str]:
+def _check_channel(name: str, ch: Channel, schemas: dict[int, Schema]) -> tuple[str, str]:
     """A channel of ours must carry JSON with the JSON Schema declared for its topic."""
     if ch.topic not in TOPICS:
         return ("", "")  # foreign extra channels are ignored, not fatal
     want = TOPICS[ch.topic]
     if ch.message_encoding != "json":
-        raise TraceError(path, f"channel {ch.topic} has message encoding "
+        raise TraceError(name, f"channel {ch.topic} has message encoding "
                          f"{ch.message_encoding!r}, expected 'json'")
     sch = schemas.get(ch.schema_id)
     if sch is None or sch.name != want or sch.encoding != "jsonschema":
         got = "none" if sch is None else f"{sch.name!r} ({sch.encoding})"
-        raise TraceError(path, f"channel {ch.topic} has schema {got}, expected {want!r}")
+        raise TraceError(name, f"channel {ch.topic} has schema {got}, expected {want!r}")
     if orjson.loads(sch.data) != orjson.loads(schema_text(want)):
-        raise TraceError(path, f"channel {ch.topic}: schema {want!r} differs from "
+        raise TraceError(name, f"channel {ch.topic}: schema {want!r} differs from "
                          "schemas/mcap (another version?)")
     return (ch.topic, want)
 
