@@ -23,7 +23,8 @@ from pipeline.pomdp import ACTIONS, FEATURES
 from pipeline.trace import REQUIRED_TOPICS, TraceContents, read_trace
 
 STAGE = "ingest"
-_ACTION = {a: i for i, a in enumerate(ACTIONS)}
+GRID_ACTIONS = ("up", "down", "left", "right", "wait")
+_ACTION = {a: i for i, a in enumerate(ACTIONS + GRID_ACTIONS)}
 _FEATURE = {f: i for i, f in enumerate(FEATURES)}
 
 
@@ -62,9 +63,12 @@ def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
     try:
         action = [_ACTION[a["action"]] for a in acts[:n]]
         observation = [_FEATURE[o["left"]] * 9 + _FEATURE[o["front"]] * 3 + _FEATURE[o["right"]]
-                       for o in obs[:n]]
-    except KeyError as exc:
+                       if "window" not in o else -1 for o in obs[:n]]
+        window = ["/".join(o["window"]) if "window" in o else "" for o in obs[:n]]
+    except (KeyError, TypeError) as exc:
         raise TraceError(contents.label, f"unknown or missing action/feature value {exc}") from exc
+    extra = [orjson.dumps(m["extra"], option=orjson.OPT_SORT_KEYS).decode() if "extra" in m
+             else "" for m in sit[:n]]
     cols = {k: [_field(contents, "/nav/situation", i, k) for i in range(n)]
             for k in ("commanded_speed_cm_s", "measured_speed_cm_s", "goal", "leg",
                       "prior_arc")}
@@ -79,7 +83,6 @@ def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
     day_s = t_ns // 1_000_000_000 % 86400
     # 1970-01-01 was a Thursday (4 with Sunday = 0, as in the paper's events table).
     dow = (t_ns // 86_400_000_000_000 + 4) % 7
-    del sit
     return pl.DataFrame({
         "step": np.arange(n, dtype=np.int32), "t_ns": t_ns, "dt_s": dt,
         "action": np.asarray(action, dtype=np.int8),
@@ -89,6 +92,7 @@ def steps_table(contents: TraceContents, n: int) -> pl.DataFrame:
         "goal": [str(g) for g in cols["goal"]], "leg": cols["leg"],
         "prior_arc": cols["prior_arc"], "route": route,
         "time_of_day_s": day_s.astype(np.int32), "day_of_week": dow.astype(np.int8),
+        "window": window, "extra": extra,
     })
 
 

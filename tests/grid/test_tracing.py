@@ -4,13 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
+import orjson
 
-from pipeline.errors import SchemaError
+from pipeline import tables
 from pipeline.grid.env import Instance
 from pipeline.grid.maps import procedural_map
 from pipeline.grid.protocol import run_episode
 from pipeline.grid.tracing import TraceRecorder, record_episode, schema_faults, trace_name
+from pipeline.paths import DataPaths
+from pipeline.run import Settings, process_traces
 from pipeline.trace import read_trace
 
 INSTANCE = Instance(procedural_map(16, 16, 0.2, seed=1), 0, 5)
@@ -49,19 +51,6 @@ def test_belief_situation_and_truth_follow_the_robot_schemas() -> None:
     assert not [f for f in faults if "Belief" in f or "Situation" in f or "TruePose" in f]
 
 
-def grid_schemas_missing() -> bool:
-    rec, _ = recorded()
-    return bool(schema_faults(rec.messages[1][1]))
-
-
-@pytest.mark.skipif(not grid_schemas_missing(), reason="the schemas accept grid messages")
-def test_writer_refuses_until_the_schemas_have_a_grid_form(tmp_path: Path) -> None:
-    with pytest.raises(SchemaError, match=r"sitcost\.Action\.json rejects /nav/action"):
-        record_episode(INSTANCE, "sastar", tmp_path)
-    assert not list(tmp_path.iterdir())  # nothing off-schema, no temporary file
-
-
-@pytest.mark.skipif(grid_schemas_missing(), reason="schemas/mcap have no grid Action/Observation")
 def test_grid_trace_round_trips_through_the_trace_reader(tmp_path: Path) -> None:
     path = record_episode(INSTANCE, "sastar", tmp_path)
     assert path.name == f"{trace_name(INSTANCE, 'sastar')}.mcap"
@@ -69,3 +58,20 @@ def test_grid_trace_round_trips_through_the_trace_reader(tmp_path: Path) -> None
     assert contents.meta.kind == "grid" and contents.meta.extra["K"] == "5"
     again = record_episode(INSTANCE, "sastar", tmp_path / "again")
     assert again.read_bytes() == path.read_bytes()
+
+
+def test_grid_trace_goes_through_the_log_pipeline(tmp_path: Path) -> None:
+    dp = DataPaths(tmp_path / "data")
+    path = record_episode(INSTANCE, "sastar", dp.raw)
+    ran = process_traces(dp, [path], Settings(), progress=False)
+    assert [(m.stage, m.status) for m in ran] == [("ingest", "ok"), ("viterbi", "skipped")]
+    steps = tables.read_partition("steps", dp.steps, path.stem)
+    assert set(steps["action"].to_list()) <= {4, 5, 6, 7, 8}
+    assert (steps["observation"] == -1).all()
+    side = 2 * 5 + 1
+    rows = steps["window"][0].split("/")
+    assert len(rows) == side and all(len(r) == side for r in rows)
+    assert orjson.loads(steps["extra"][3]) == {"K": INSTANCE.k, "map": INSTANCE.map.name,
+                                               "step": 3}
+    beliefs = tables.read_partition("beliefs", dp.beliefs, path.stem)
+    assert (beliefs["prob"] == 1.0).all() and beliefs.height == steps.height
