@@ -35,8 +35,11 @@ class Settings:
     blame: Blame = Blame.CONNECTION
 
     def key(self, stage: str) -> str:
-        return {"ingest": "ingest/1", "viterbi": f"viterbi/2/{self.threshold!r}",
-                "traversals": f"traversals/1/{self.threshold!r}/{self.blame.value}"}[stage]
+        """The stage's version, settings and the schemas of what it writes."""
+        own = {"ingest": ("ingest/2", ("steps", "beliefs", "truth", "traces")),
+               "viterbi": (f"viterbi/2/{self.threshold!r}", ("viterbi",)),
+               "traversals": (f"traversals/1/{self.blame.value}", ("events",))}[stage]
+        return f"{own[0]}/{tables.schema_hash(*own[1])}"
 
 def file_key(path: Path) -> str:
     st = path.stat()

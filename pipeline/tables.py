@@ -6,6 +6,7 @@ column lives in the path, not in the file, so DuckDB and Polars read the folders
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from functools import cache
@@ -31,6 +32,12 @@ def schema(table: str) -> pa.Schema:
     """The declared Arrow schema of a table (without the partition column)."""
     doc = json.loads((paths.SCHEMAS / "parquet" / f"{table}.json").read_text())
     return pa.schema([pa.field(c["name"], _TYPES[c["type"]]) for c in doc["columns"]])
+
+
+def schema_hash(*names: str) -> str:
+    """A short fingerprint of the declared schemas of these tables."""
+    text = "|".join(schema(n).to_string() for n in names)
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def conform(table: str, df: pl.DataFrame) -> pa.Table:

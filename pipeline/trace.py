@@ -281,7 +281,11 @@ def read_trace(path: Path, *, salvage: bool = True, label: str | None = None) ->
 
 
 def _check_channel(name: str, ch: Channel, schemas: dict[int, Schema]) -> tuple[str, str]:
-    """A channel of ours must carry JSON with the JSON Schema declared for its topic."""
+    """A channel of ours must carry JSON under the JSON Schema name declared for its topic.
+
+    The schema text itself may be an older or newer version of ours (logs outlive code), so it
+    is not compared; ingest checks every field it reads instead.
+    """
     if ch.topic not in TOPICS:
         return ("", "")  # foreign extra channels are ignored, not fatal
     want = TOPICS[ch.topic]
@@ -292,9 +296,6 @@ def _check_channel(name: str, ch: Channel, schemas: dict[int, Schema]) -> tuple[
     if sch is None or sch.name != want or sch.encoding != "jsonschema":
         got = "none" if sch is None else f"{sch.name!r} ({sch.encoding})"
         raise TraceError(name, f"channel {ch.topic} has schema {got}, expected {want!r}")
-    if orjson.loads(sch.data) != orjson.loads(schema_text(want)):
-        raise TraceError(name, f"channel {ch.topic}: schema {want!r} differs from "
-                         "schemas/mcap (another version?)")
     return (ch.topic, want)
 
 
