@@ -29,7 +29,7 @@ from typing import Any
 
 from distributed import Client, Future, KilledWorker, LocalCluster, as_completed
 
-from pipeline import run
+from pipeline import paths, run
 from pipeline.errors import ClusterError
 from pipeline.ingest import trace_id
 from pipeline.manifest import Manifest
@@ -42,6 +42,7 @@ CONNECT_TIMEOUT_S = 20
 # Packages whose versions change the bytes written (Parquet writer, numerics) or the results.
 OUTPUT_PACKAGES = ("sitcost", "pyarrow", "polars", "numpy", "numba", "scipy", "scikit-learn",
                    "mcap", "zstandard", "orjson", "duckdb")
+CODE_SUFFIXES = (".py", ".json", ".sql", ".yaml")
 
 
 def local_workers(scheduler: str) -> int | None:
@@ -104,12 +105,28 @@ def _versions(packages: tuple[str, ...]) -> dict[str, str]:
     return out
 
 
-def _missing(paths: list[str]) -> list[str]:
-    return [p for p in paths if not os.path.exists(p)]
+def code_fingerprint() -> str:
+    """A hash of this installation's pipeline code, table schemas and SQL (what makes outputs)."""
+    h = hashlib.sha256()
+    for top in (Path(__file__).parent, paths.SCHEMAS, paths.SQL):
+        for f in sorted(p for p in top.rglob("*") if p.is_file() and p.suffix in CODE_SUFFIXES):
+            h.update(f"{f.relative_to(top.parent)}\0".encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _missing(files: list[str]) -> list[str]:
+    return [f for f in files if not os.path.exists(f)]
 
 
 def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
-    """Number of workers; ClusterError if one cannot see the files or runs other versions."""
+    """Number of workers; ClusterError if one runs other code or package versions than this
+    process, or cannot see the data root or the raw files."""
+    code = code_fingerprint()
+    for worker, theirs_code in client.run(code_fingerprint).items():
+        if theirs_code != code:
+            raise ClusterError(f"worker {worker}: pipeline code {theirs_code} differs from this "
+                               f"machine's {code}; install the same revision on every worker")
     here = _versions(OUTPUT_PACKAGES)
     for worker, theirs in client.run(_versions, OUTPUT_PACKAGES).items():
         diff = [f"{p} {theirs[p]} (here {v})" for p, v in here.items() if theirs[p] != v]
