@@ -21,11 +21,9 @@ per arc in :class:`CostResult`:
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from datetime import datetime
-from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +33,7 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline import paths
+from pipeline import tables
 from pipeline.errors import LookupFileError
 
 NUMERIC = ("ct_s", "speed_cm_s", "year", "month", "date")
@@ -44,17 +42,9 @@ FEATURES = ("ct_s", "day_of_week", "speed_cm_s", "prior_arc", "goal", "year", "m
 DEFAULT_WEIGHT = 1.0
 JSON_FORMAT = "sitcost-costs/1"
 
-_TYPES: dict[str, pa.DataType] = {
-    "int32": pa.int32(), "float64": pa.float64(), "string": pa.string(),
-    "list<int32>": pa.list_(pa.int32()), "list<string>": pa.list_(pa.string()),
-}
-
-
-@cache
 def leaf_schema() -> pa.Schema:
     """The declared Arrow schema of the leaf table (``schemas/parquet/costs.json``)."""
-    doc = json.loads((paths.SCHEMAS / "parquet" / "costs.json").read_text())
-    return pa.schema([pa.field(c["name"], _TYPES[c["type"]]) for c in doc["columns"]])
+    return tables.schema("costs")
 
 
 Category = int | str

@@ -60,6 +60,7 @@ class RunSpec:
     seed: int
     start: datetime  # naive local wall-clock time of step 0
     noise_scale: float = 1.0
+    stops: tuple[str, ...] | None = None  # a given task (start, goals...) instead of a drawn one
 
 
 def load_recipe(name_or_path: str | Path) -> Recipe:

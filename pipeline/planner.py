@@ -32,12 +32,9 @@ class NoRoute(SitcostError):
 def arc_time_s(arc: Arc, weight: float, speed_cm_s: float) -> float:
     """Expected seconds to traverse ``arc`` at ``speed_cm_s`` with a learned ``weight``.
 
-    Blockage: the optional arc attributes ``blockage`` (probability) and ``recovery_s`` (s);
-    the world spec has none yet, so the term is 0 unless a world provides them.
+    Plus the world's blockage probability times its recovery cost (both 0 unless given).
     """
-    blockage = float(getattr(arc, "blockage", 0.0))
-    recovery_s = float(getattr(arc, "recovery_s", 0.0))
-    return arc.length * 100.0 / speed_cm_s * weight + blockage * recovery_s
+    return arc.length * 100.0 / speed_cm_s * weight + arc.blockage * arc.recovery_s
 
 
 @dataclass(frozen=True)

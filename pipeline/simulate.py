@@ -538,7 +538,9 @@ def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> Simula
     lo, hi = world.robot.speed_cm_s
     speed = round(float(rng.uniform(lo, hi)), 1)
     env = Environment(world, model, random_obstacles(world, rng))
-    stops = task_stops(world, rng)
+    stops = task_stops(world, rng)  # drawn even when given, so later draws stay the same
+    if run.stops is not None:
+        stops = list(run.stops)
     outcome = Outcome()
     steps = list(run_steps(model, run, rng, stops, speed, env, planner, outcome))
     start_ns = ns_since_epoch(run.start)

@@ -23,6 +23,7 @@ _TYPES: dict[str, pa.DataType] = {
     "bool": pa.bool_(), "int8": pa.int8(), "int16": pa.int16(), "int32": pa.int32(),
     "int64": pa.int64(), "float32": pa.float32(), "float64": pa.float64(),
     "string": pa.string(), "list<int32>": pa.list_(pa.int32()),
+    "list<string>": pa.list_(pa.string()),
 }
 PART = "part-0.parquet"
 

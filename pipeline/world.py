@@ -39,6 +39,8 @@ class Arc:
     type: str
     corridor: str
     length: int  # metres, from the node coordinates
+    blockage: float = 0.0  # probability that the arc cannot be traversed (e.g. a closed door)
+    recovery_s: float = 0.0  # expected seconds to recover when it is found blocked
 
 
 @dataclass(frozen=True)
@@ -230,7 +232,10 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
         typ = str(a.get("type", "corridor"))
         if typ not in ARC_TYPES:
             raise WorldSpecError(f"{where}: type {typ!r} not one of {ARC_TYPES}")
-        arcs[aid] = Arc(aid, u, v, typ, str(a.get("corridor", "")), length)
+        blockage, recovery = float(a.get("blockage", 0.0)), float(a.get("recovery_s", 0.0))
+        if not (0.0 <= blockage <= 1.0 and recovery >= 0.0):
+            raise WorldSpecError(f"{where}: blockage must be in [0, 1] and recovery_s >= 0")
+        arcs[aid] = Arc(aid, u, v, typ, str(a.get("corridor", "")), length, blockage, recovery)
     _check_cells(nodes, arcs, origin)
 
     schedule = []
