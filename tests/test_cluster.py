@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import cloudpickle
+import dask
 import lobby_events as le
 import polars as pl
 import pytest
@@ -69,17 +70,19 @@ def test_cluster_run_writes_the_same_bytes(small_raw: Path, tmp_path: Path, addr
 
 class KillOnIngest(WorkerPlugin):
     """Kills its worker process while the chosen trace's task runs: after ingest, before the
-    Viterbi stage is done. A marker file makes it happen once, so the rerun can succeed."""
+    Viterbi stage is done. With a marker file it happens once (so the rerun can succeed),
+    without one every time. Each kill appends the worker's pid to ``log``."""
 
     name = "kill-on-ingest"
 
-    def __init__(self, dp: DataPaths, trace: str, marker: Path) -> None:
-        self.dp, self.trace, self.marker = dp, trace, marker
+    def __init__(self, dp: DataPaths, trace: str, log: Path, once: bool = True) -> None:
+        self.dp, self.trace, self.log, self.once = dp, trace, log, once
 
     def transition(self, key: Any, start: str, finish: str, **kwargs: Any) -> None:
         if (finish == "executing" and str(key).startswith(f"sitcost-process-{self.trace}-")
-                and not self.marker.exists()):
-            self.marker.write_text(str(os.getpid()))
+                and not (self.once and self.log.exists())):
+            with self.log.open("a") as f:
+                f.write(f"{os.getpid()}\n")
             threading.Thread(target=self._kill_after_ingest, daemon=True).start()
 
     def _kill_after_ingest(self) -> None:
@@ -96,7 +99,7 @@ def test_worker_killed_mid_task_loses_nothing(small_raw: Path, tmp_path: Path,
     victim = files[2].stem
     marker = tmp_path / "killed"
     with Client(address) as client:  # type: ignore[no-untyped-call]
-        client.register_plugin(KillOnIngest(dp, victim, marker))
+        client.register_plugin(KillOnIngest(dp, victim, marker, once=True))
         try:
             ran = cluster.process_traces_on_cluster(dp, files, Settings(), address,
                                                     progress=False)
@@ -112,6 +115,28 @@ def test_worker_killed_mid_task_loses_nothing(small_raw: Path, tmp_path: Path,
         got = [m for m in ran if m.trace == f.stem]
         full = [m for m in ran_one if m.trace == f.stem]
         assert got == full[len(full) - len(got):]
+
+
+def test_trace_that_kills_every_worker_is_set_aside(small_raw: Path, tmp_path: Path,
+                                                    address: str) -> None:
+    files = sorted(small_raw.glob("*.mcap"))[:2]
+    dp = DataPaths(tmp_path / "cluster")
+    victim = files[0]
+    kills = tmp_path / "kills"
+    with Client(address) as client:  # type: ignore[no-untyped-call]
+        client.register_plugin(KillOnIngest(dp, victim.stem, kills, once=False))
+        try:
+            ran = cluster.process_traces_on_cluster(dp, files, Settings(), address,
+                                                    progress=False)
+        finally:
+            client.unregister_worker_plugin(KillOnIngest.name)
+        client.wait_for_workers(2, timeout=30)
+    allowed = dask.config.get("distributed.scheduler.allowed-failures")
+    assert len(kills.read_text().split()) == allowed + 1
+    [aside] = [m for m in ran if m.trace == victim.stem]
+    assert (aside.stage, aside.status) == ("process", "rejected")
+    assert str(victim) in aside.reason and "died" in aside.reason
+    assert [m.status for m in ran if m.trace == files[1].stem] == ["ok", "ok", "ok"]
 
 
 def bad_raw(small_raw: Path, folder: Path) -> list[Path]:
