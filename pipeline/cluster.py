@@ -170,6 +170,10 @@ def process_traces_on_cluster(dp: DataPaths, files: Iterable[Path], settings: Se
     """process_traces with one task per trace on a Dask cluster; same files written, same
     manifests returned (in trace order), one progress line per finished trace on stderr."""
     todo = sorted(set(files))
+    # Workers may run in another directory: they get absolute paths. Tables name a file inside
+    # the data root relative to the root, so this changes no output for the usual layout.
+    dp = DataPaths(dp.root.absolute())
+    todo = [f.absolute() for f in todo]
     with dask_client(scheduler) as client:
         n = check_workers(client, dp, todo)
         if progress:
