@@ -9,7 +9,7 @@ from pipeline import tables
 from pipeline.errors import TraceError
 from pipeline.paths import DataPaths
 from pipeline.pomdp import Model, compile_world
-from pipeline.world import Noise, parse_world
+from pipeline.world import Noise, World, parse_world
 
 
 def trace_row(dp: DataPaths, trace: str) -> dict[str, object]:
@@ -38,6 +38,21 @@ def trace_model(dp: DataPaths, trace: str) -> Model:
         raise TraceError(row["file"], f"model hash {model.hash} differs from the recorded "
                          f"{row['model_hash']}")
     return model
+
+
+def dataset_world(dp: DataPaths, name: str | None = None) -> World:
+    """The world of a dataset's robot traces (the one named, if it holds several)."""
+    if not dp.traces.exists():
+        raise TraceError(dp.root, "no ingested traces: run `sitcost process` first")
+    rows = (scan(dp, "traces").filter(pl.col("kind") == "robot")
+            .select("world", "world_hash").unique().sort("world", "world_hash").collect())
+    if name is not None:
+        rows = rows.filter(pl.col("world") == name)
+    if rows.height != 1:
+        raise TraceError(dp.root, f"{rows.height} robot worlds in the dataset "
+                         f"({', '.join(rows['world'].to_list())}): name one with --world")
+    path = dp.worlds / f"{rows['world_hash'][0]}.yaml"
+    return parse_world(path.read_text(), str(path))
 
 
 def ingested_traces(dp: DataPaths) -> list[str]:

@@ -91,6 +91,117 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dump(obj: object) -> str:
+    import orjson
+
+    return orjson.dumps(obj, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS
+                        | orjson.OPT_NON_STR_KEYS).decode()
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from pipeline.train import train_all
+
+    result = train_all(_dp(args), min_events=args.min_events, one_se=args.one_se,
+                       half_life_days=args.half_life_days, seed=args.seed, folds=args.folds)
+    summary = {k: v for k, v in asdict(result).items() if k != "files"}
+    summary["files"] = len(result.files)
+    print(_dump(summary))
+    return 0
+
+
+def _situation(args: argparse.Namespace) -> object:
+    from datetime import datetime
+
+    from pipeline.costs import Situation
+
+    return Situation(datetime.fromisoformat(args.when), args.speed, args.prior_arc, args.goal)
+
+
+def cmd_costs(args: argparse.Namespace) -> int:
+    from pipeline.catalog import dataset_world
+    from pipeline.costs import CostLookup, Situation
+
+    dp = _dp(args)
+    world = dataset_world(dp, args.world)
+    s = _situation(args)
+    assert isinstance(s, Situation)
+    got = CostLookup.load(dp.costs).weights(s, sorted(world.arcs))
+    if args.json:
+        print(_dump({"weights": got.weights, "no_tree": got.no_tree,
+                     "fallbacks": got.fallbacks}))
+        return 0
+    print(f"{'arc':>5} {'type':<9} {'corridor':<8} {'weight':>7}  note")
+    for arc, w in sorted(got.weights.items()):
+        a = world.arcs[arc]
+        note = "no tree: default" if arc in got.no_tree else "; ".join(got.fallbacks.get(arc, ()))
+        print(f"{arc:>5} {a.type:<9} {a.corridor:<8} {w:7.3f}  {note}")
+    return 0
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from datetime import datetime
+
+    from pipeline.catalog import dataset_world
+    from pipeline.costs import CostLookup
+    from pipeline.planner import Planner
+
+    dp = _dp(args)
+    world = dataset_world(dp, args.world)
+    when = datetime.fromisoformat(args.when)
+    for name, lookup in (("default", None), ("learned", CostLookup.load(dp.costs))):
+        plan = Planner(world, lookup, args.speed).plan(args.start, args.goal, when)
+        print(f"{name:>8}: {plan.expected_s:7.1f} s expected via arcs "
+              f"{' '.join(map(str, plan.arcs))}")
+    return 0
+
+
+def cmd_nav2(args: argparse.Namespace) -> int:
+    from pipeline.catalog import dataset_world
+    from pipeline.costs import CostLookup, Situation
+    from pipeline.nav2 import route_graph_geojson, write_route_graph
+
+    dp = _dp(args)
+    world = dataset_world(dp, args.world)
+    s = _situation(args)
+    assert isinstance(s, Situation)
+    weights = CostLookup.load(dp.costs).weights(s, sorted(world.arcs)).weights
+    write_route_graph(Path(args.out), route_graph_geojson(world, weights, args.speed))
+    print(f"wrote {args.out}: {len(world.nodes)} nodes, {2 * len(world.arcs)} directed edges")
+    return 0
+
+
+def cmd_loop(args: argparse.Namespace) -> int:
+    from pipeline.datasets import load_recipe
+    from pipeline.loop import learning_loop
+
+    rounds = learning_loop(_dp(args), load_recipe(args.recipe), args.rounds, args.per_round,
+                           jobs=args.jobs)
+    print(_dump(rounds))
+    return 0
+
+
+def cmd_learning(args: argparse.Namespace) -> int:
+    from pipeline.learning import learning_report
+    from pipeline.manifest import write_atomic
+
+    report = learning_report(_dp(args), tasks=args.tasks, jobs=args.jobs, seed=args.seed)
+    text = _dump(report)
+    if args.out:
+        write_atomic(Path(args.out), text.encode())
+    print(text)
+    return 0
+
+
+def _situation_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--when", required=True, help="local time, ISO 8601 (2024-03-06T12:15)")
+    p.add_argument("--speed", type=float, default=35.0, help="commanded speed, cm/s (35)")
+    p.add_argument("--goal", help="goal node of the task (default: unknown)")
+    p.add_argument("--prior-arc", type=int, help="arc just traversed (default: unknown)")
+    p.add_argument("--world", help="which world, if the dataset has several")
+
+
 def _stage_options(p: argparse.ArgumentParser) -> None:
     from pipeline.traversals import Blame
 
@@ -134,6 +245,47 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="write the JSON report here (e.g. reports/recovery.json)")
     s.add_argument("--jobs", type=int, default=1, help="worker processes")
     s.set_defaults(fn=cmd_eval)
+
+    s = sub.add_parser("train", help="fit one pruned regression tree per arc; write the lookup")
+    s.add_argument("--min-events", type=int, default=25, help="arcs with fewer are left out")
+    s.add_argument("--one-se", action="store_true", help="prune by the one-standard-error rule")
+    s.add_argument("--half-life-days", type=float,
+                   help="weight older events less, halving every D days (default: all equal)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the CV folds (0)")
+    s.add_argument("--folds", type=int, default=10, help="cross-validation folds (10)")
+    s.set_defaults(fn=cmd_train)
+
+    s = sub.add_parser("costs", help="learned weight of every arc in one situation")
+    _situation_options(s)
+    s.add_argument("--json", action="store_true", help="print JSON")
+    s.set_defaults(fn=cmd_costs)
+
+    s = sub.add_parser("plan", help="route with default and learned costs in one situation")
+    s.add_argument("start", help="start node")
+    s.add_argument("goal", help="goal node")
+    s.add_argument("--when", required=True, help="local time, ISO 8601")
+    s.add_argument("--speed", type=float, default=35.0, help="commanded speed, cm/s (35)")
+    s.add_argument("--world", help="which world, if the dataset has several")
+    s.set_defaults(fn=cmd_plan)
+
+    s = sub.add_parser("nav2", help="a situation's costs as a Nav2 route-server GeoJSON graph")
+    _situation_options(s)
+    s.add_argument("--out", required=True, help="output .geojson")
+    s.set_defaults(fn=cmd_nav2)
+
+    s = sub.add_parser("loop", help="rounds of plan -> execute -> log -> learn -> update")
+    s.add_argument("--recipe", required=True, help="the dataset's recipe (its world and times)")
+    s.add_argument("--rounds", type=int, default=3, help="rounds (3)")
+    s.add_argument("--per-round", type=int, default=20, help="new runs per round (20)")
+    s.add_argument("--jobs", type=int, default=1, help="worker processes")
+    s.set_defaults(fn=cmd_loop)
+
+    s = sub.add_parser("learning", help="what the learned costs are worth -> learning.json")
+    s.add_argument("--out", help="write the JSON report here (e.g. reports/learning.json)")
+    s.add_argument("--tasks", type=int, default=200, help="planning-benefit tasks (200)")
+    s.add_argument("--seed", type=int, default=0, help="seed of splits and tasks (0)")
+    s.add_argument("--jobs", type=int, default=1, help="worker processes")
+    s.set_defaults(fn=cmd_learning)
 
     try:
         from pipeline.grid.cli import register

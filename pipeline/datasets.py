@@ -22,7 +22,7 @@ from pipeline import paths
 from pipeline.errors import RecipeError
 
 KEYS = {"name", "description", "world", "n_traces", "seed", "start_date", "days", "time_of_day",
-        "noise_scale"}
+        "noise_scale", "explore"}
 REQUIRED = ("name", "world", "n_traces", "seed", "start_date", "days")
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 
@@ -47,6 +47,7 @@ class Recipe:
     days: int  # runs start on start_date .. start_date + days - 1
     windows: tuple[Window, ...]
     noise_scale: float  # multiplies the world's noise model (World.noise.scaled)
+    explore: float  # sigma of the route noise of data collection (0: always shortest paths)
     origin: str  # the file the recipe was read from, for error messages
 
 
@@ -60,6 +61,7 @@ class RunSpec:
     seed: int
     start: datetime  # naive local wall-clock time of step 0
     noise_scale: float = 1.0
+    explore: float = 0.0  # route noise of the default planner (simulate.ExploringRoutes)
     stops: tuple[str, ...] | None = None  # a given task (start, goals...) instead of a drawn one
 
 
@@ -102,6 +104,7 @@ def parse_recipe(text: str, origin: str = "<recipe>", base: Path | None = None) 
         days=_int(raw["days"], "days", origin, minimum=1),
         windows=_windows(raw.get("time_of_day", [{"from": "00:00", "to": "24:00"}]), origin),
         noise_scale=_positive(raw.get("noise_scale", 1.0), "noise_scale", origin),
+        explore=_nonnegative(raw.get("explore", 0.0), "explore", origin),
         origin=origin,
     )
     return recipe
@@ -117,6 +120,16 @@ def _positive(v: Any, key: str, origin: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
         raise RecipeError(f"{origin}: {key} must be a positive number, got {v!r}")
     return float(v)
+
+
+def _nonnegative(v: Any, key: str, origin: str) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError) as exc:
+        raise RecipeError(f"{origin}: {key} must be a number >= 0, not {v!r}") from exc
+    if not x >= 0:
+        raise RecipeError(f"{origin}: {key} must be a number >= 0, not {v!r}")
+    return x
 
 
 def _date(v: Any, origin: str) -> date:
@@ -183,7 +196,8 @@ def run_spec(recipe: Recipe, i: int) -> RunSpec:
     start = datetime.combine(recipe.start_date, datetime.min.time()) + timedelta(
         days=day, seconds=second)
     return RunSpec(trace=trace_id(recipe, i), recipe=recipe.name, world=recipe.world,
-                   seed=int(rng.integers(2**62)), start=start, noise_scale=recipe.noise_scale)
+                   seed=int(rng.integers(2**62)), start=start, noise_scale=recipe.noise_scale,
+                   explore=recipe.explore)
 
 
 def trace_id(recipe: Recipe, i: int) -> str:

@@ -21,7 +21,14 @@ from pipeline import tables
 from pipeline.catalog import ingested_traces, trace_model, trace_row
 from pipeline.manifest import read_manifest, write_atomic
 from pipeline.paths import DataPaths
-from pipeline.traversals import Blame, CellRoutes, events_table, merge_paths, path_traversals
+from pipeline.traversals import (
+    Blame,
+    CellRoutes,
+    PathFound,
+    events_table,
+    merge_paths,
+    path_traversals,
+)
 from pipeline.workers import parallel_map
 
 METHODS = ("viterbi", "naive")
@@ -39,7 +46,7 @@ def naive_states(beliefs: pl.DataFrame, n_steps: int) -> np.ndarray:
 def _single_path_events(model: Any, routes: CellRoutes, states: np.ndarray,
                         steps: pl.DataFrame, blame: Blame) -> pl.DataFrame:
     trs = path_traversals(model, routes, states, steps, blame)
-    return events_table(model, steps, merge_paths([(0, 1.0, trs)]))
+    return events_table(model, steps, merge_paths([PathFound(0, len(states) - 1, 1.0, trs)]))
 
 
 def match(recovered: pl.DataFrame, truth: pl.DataFrame) -> pl.DataFrame:

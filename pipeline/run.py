@@ -13,17 +13,29 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import polars as pl
 
 from pipeline import tables
 from pipeline.catalog import trace_model, trace_row
+from pipeline.datasets import Recipe, RunSpec, runs
 from pipeline.errors import SchemaError, SitcostError, TraceError
 from pipeline.ingest import ingest_trace, reject_row, trace_id
 from pipeline.manifest import Manifest, read_manifest, write_manifest
 from pipeline.paths import DataPaths
-from pipeline.traversals import Blame, CellRoutes, events_table, merge_paths, paths_traversals
+from pipeline.traversals import (
+    Blame,
+    CellRoutes,
+    PathFound,
+    events_table,
+    merge_paths,
+    paths_traversals,
+)
 from pipeline.workers import parallel_map
+
+if TYPE_CHECKING:
+    from pipeline.simulate import RoutePlanner
 
 STAGES = ("ingest", "viterbi", "traversals")
 
@@ -38,7 +50,7 @@ class Settings:
         """The stage's version, settings and the schemas of what it writes."""
         own = {"ingest": ("ingest/2", ("steps", "beliefs", "truth", "traces")),
                "viterbi": (f"viterbi/2/{self.threshold!r}", ("viterbi",)),
-               "traversals": (f"traversals/1/{self.blame.value}", ("events",))}[stage]
+               "traversals": (f"traversals/2/{self.blame.value}", ("events",))}[stage]
         return f"{own[0]}/{tables.schema_hash(*own[1])}"
 
 def file_key(path: Path) -> str:
@@ -92,11 +104,12 @@ def traversals_stage(dp: DataPaths, trace: str, settings: Settings, key: str) ->
     except (TraceError, SchemaError) as exc:
         return _fail(dp, "traversals", trace, str(row["file"]), exc, key)
     info = runs.group_by("path", maintain_order=True).agg(
-        pl.col("end_prob").first(), pl.col("join_step").first())
+        pl.col("end_prob").first(), pl.col("end_step").first(), pl.col("join_step").first())
     found = paths_traversals(model, CellRoutes(model), paths, info["join_step"].to_list(),
                              steps, settings.blame)
-    merged = merge_paths(list(zip(info["path"].to_list(), info["end_prob"].to_list(), found,
-                                  strict=True)))
+    merged = merge_paths([PathFound(p, e, prob, trs) for p, e, prob, trs in zip(
+        info["path"].to_list(), info["end_step"].to_list(), info["end_prob"].to_list(), found,
+        strict=True)])
     events = events_table(model, steps, merged)
     tables.write_partition("events", dp.events, trace, events)
     m = Manifest("traversals", trace, "ok", rows={"events": events.height}, key=key)
@@ -173,29 +186,32 @@ def default_jobs() -> int:
 
 
 
-def _simulate_one(args: tuple[object, Path]) -> tuple[str, float]:
+def _simulate_one(args: tuple[RunSpec, Path, RoutePlanner | None]) -> tuple[str, float]:
     from pipeline.simulate import simulate_trace
 
-    run, out_dir = args
+    run, out_dir, plan_route = args
     t0 = time.perf_counter()
-    simulate_trace(run, out_dir)  # type: ignore[arg-type]
-    return run.trace, time.perf_counter() - t0  # type: ignore[attr-defined]
+    simulate_trace(run, out_dir, plan_route)
+    return run.trace, time.perf_counter() - t0
 
 
-def simulate_dataset(recipe: object, raw_dir: Path, traces: list[str] | None = None,
-                     jobs: int = 1, force: bool = False) -> list[Path]:
-    """Simulate a recipe's runs (or the named ones) into raw_dir, skipping traces that exist."""
-    from pipeline.datasets import Recipe, runs
-
-    assert isinstance(recipe, Recipe)
-    todo = [r for r in runs(recipe) if traces is None or r.trace in traces]
-    if not force:
-        todo = [r for r in todo if not (raw_dir / f"{r.trace}.mcap").exists()]
+def simulate_runs(todo: list[RunSpec], raw_dir: Path, jobs: int = 1,
+                  plan_route: RoutePlanner | None = None) -> list[Path]:
+    """Simulate runs into raw_dir (each leg planned by plan_route; default shortest path)."""
     raw_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    work = [(r, raw_dir) for r in todo]
+    work = [(r, raw_dir, plan_route) for r in todo]
     for i, (trace, _) in enumerate(parallel_map(_simulate_one, work, jobs), 1):
         rate = i / max(time.perf_counter() - t0, 1e-9)
         print(f"[{i}/{len(work)}] simulated {trace} ({rate:.1f} traces/s, "
               f"ETA {(len(work) - i) / rate:.0f} s)", file=sys.stderr, flush=True)
     return [raw_dir / f"{r.trace}.mcap" for r in todo]
+
+
+def simulate_dataset(recipe: Recipe, raw_dir: Path, traces: list[str] | None = None,
+                     jobs: int = 1, force: bool = False) -> list[Path]:
+    """Simulate a recipe's runs (or the named ones) into raw_dir, skipping traces that exist."""
+    todo = [r for r in runs(recipe) if traces is None or r.trace in traces]
+    if not force:
+        todo = [r for r in todo if not (raw_dir / f"{r.trace}.mcap").exists()]
+    return simulate_runs(todo, raw_dir, jobs)

@@ -26,6 +26,7 @@ Step semantics (a contract of the later stages):
 from __future__ import annotations
 
 import sys
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
@@ -98,6 +99,33 @@ def shortest_route(world: World, start: str, goal: str, when: datetime) -> list[
     g = _arc_graph(world)
     nodes = nx.shortest_path(g, start, goal, weight="weight")
     return [int(g.edges[u, v]["arc"]) for u, v in pairwise(nodes)]
+
+
+@dataclass(frozen=True)
+class ExploringRoutes:
+    """Shortest paths under arc lengths scaled by lognormal(0, sigma) noise drawn per leg.
+
+    Data collection that always takes the shortest path never learns about the alternatives;
+    varied routes give every arc a chance of traversals. The noise of a leg is a function of
+    (seed, start, goal, time), so a run stays reproducible.
+    """
+
+    sigma: float
+    seed: int
+
+    def __call__(self, world: World, start: str, goal: str, when: datetime) -> list[int]:
+        g = _arc_graph(world)
+        key = [self.seed, zlib.crc32(start.encode()), zlib.crc32(goal.encode()),
+               int(when.timestamp())]
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(key)))
+        scale = dict(zip(sorted(g.edges), rng.lognormal(0.0, self.sigma, g.number_of_edges()),
+                         strict=True))
+
+        def length(u: str, v: str, d: dict[str, float]) -> float:
+            return float(d["weight"] * scale[(u, v) if (u, v) in scale else (v, u)])
+
+        nodes = nx.shortest_path(g, start, goal, weight=length)
+        return [int(g.edges[u, v]["arc"]) for u, v in pairwise(nodes)]
 
 
 def route_nodes(world: World, start: str, goal: str, route: list[int]) -> list[str]:
@@ -530,7 +558,8 @@ class SimulatedRun:
 def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> SimulatedRun:
     """Simulate one run in memory (the file's metadata record comes first but holds the outcome,
     so the whole run is simulated before anything is written)."""
-    planner: RoutePlanner = plan_route or shortest_route
+    planner: RoutePlanner = plan_route or (
+        ExploringRoutes(run.explore, run.seed) if run.explore > 0 else shortest_route)
     model = run_model(run)
     world = model.world
     # the per-run draws, in this order: speed, random obstacles, task, then the steps

@@ -274,29 +274,54 @@ def paths_traversals(model: Model, routes: CellRoutes, paths: list[np.ndarray],
     return out
 
 
-def merge_paths(found: list[tuple[int, float, list[Traversal]]]) -> list[tuple[Traversal, int]]:
-    """One event per traversal found by several paths, with its support (number of paths).
+@dataclass(frozen=True)
+class PathFound:
+    """The traversals one Viterbi path found, with what the path is (id, end, confidence)."""
 
-    ``found`` holds (path id, end probability, traversals) per path. Two paths' traversals of
-    the same arc agree when their step intervals overlap by at least MIN_OVERLAP (IoU); the
-    event keeps the traversal of the most confident path (highest end probability, then latest).
+    path: int
+    end_step: int
+    end_prob: float
+    traversals: list[Traversal]
+
+
+@dataclass(frozen=True)
+class Event:
+    """A traversal found by one or more paths: ``support`` paths, ``share`` of those that could."""
+
+    traversal: Traversal
+    support: int
+    share: float
+
+
+def merge_paths(found: list[PathFound]) -> list[Event]:
+    """One event per traversal found by several paths, with its support.
+
+    Two paths' traversals of the same arc agree when their step intervals overlap by at least
+    MIN_OVERLAP (IoU); the event keeps the traversal of the most confident path (highest end
+    probability, then latest). ``share`` divides the support by the paths that reach past the
+    traversal's exit step: a late traversal is found by fewer paths, not because it is doubtful.
     """
-    order = sorted(found, key=lambda f: (-f[1], -f[0]))
+    order = sorted(found, key=lambda f: (-f.end_prob, -f.path))
+    ends = np.sort(np.array([f.end_step for f in found], dtype=np.int64))
     events: list[tuple[Traversal, set[int]]] = []
     index: dict[tuple[str, int], list[int]] = {}
-    for pid, _, trs in order:
-        for t in trs:
+    for f in order:
+        for t in f.traversals:
             slot = index.setdefault((t.kind, t.arc), [])
             for e in slot:
                 rep, support = events[e]
-                if pid not in support and _iou(rep, t) >= MIN_OVERLAP:
-                    support.add(pid)
+                if f.path not in support and _iou(rep, t) >= MIN_OVERLAP:
+                    support.add(f.path)
                     break
             else:
                 slot.append(len(events))
-                events.append((t, {pid}))
-    out = [(t, len(s)) for t, s in events]
-    out.sort(key=lambda e: (e[0].entry_step, e[0].exit_step, e[0].arc, e[0].kind))
+                events.append((t, {f.path}))
+    out = []
+    for t, s in events:
+        could = int(ends.size - np.searchsorted(ends, t.exit_step, side="left"))
+        out.append(Event(t, len(s), min(1.0, len(s) / max(could, 1))))
+    out.sort(key=lambda e: (e.traversal.entry_step, e.traversal.exit_step, e.traversal.arc,
+                            e.traversal.kind))
     return out
 
 
@@ -307,8 +332,7 @@ def _iou(a: Traversal, b: Traversal) -> float:
     return inter / union if union else 0.0
 
 
-def events_table(model: Model, steps: pl.DataFrame,
-                 merged: list[tuple[Traversal, int]]) -> pl.DataFrame:
+def events_table(model: Model, steps: pl.DataFrame, merged: list[Event]) -> pl.DataFrame:
     """The events table of one trace (schema ``events``), features averaged over each traversal."""
     t_ns = steps["t_ns"].to_numpy()
     speed = steps["commanded_speed_cm_s"].to_numpy()
@@ -316,8 +340,9 @@ def events_table(model: Model, steps: pl.DataFrame,
     rows: dict[str, list[object]] = {k: [] for k in (
         "event", "kind", "arc", "weight", "entry_step", "exit_step", "entry_ns", "exit_ns",
         "duration_s", "ct_s", "speed_cm_s", "prior_arc", "goal", "year", "month", "date",
-        "day_of_week", "support", "blame")}
-    for i, (t, support) in enumerate(merged):
+        "day_of_week", "support", "support_share", "blame")}
+    for i, ev in enumerate(merged):
+        t = ev.traversal
         lo, hi = t.entry_step, t.exit_step
         entry_ns = int(t_ns[max(lo - 1, 0)])
         exit_ns = int(t_ns[hi])
@@ -332,7 +357,7 @@ def events_table(model: Model, steps: pl.DataFrame,
             ("ct_s", mid.hour * 3600 + mid.minute * 60 + mid.second), ("speed_cm_s", v),
             ("prior_arc", t.prior_arc), ("goal", goal[lo]), ("year", mid.year),
             ("month", mid.month), ("date", mid.day), ("day_of_week", (mid.weekday() + 1) % 7),
-            ("support", support), ("blame", t.blame),
+            ("support", ev.support), ("support_share", ev.share), ("blame", t.blame),
         ):
             rows[k].append(val)
     df = pl.DataFrame(rows, schema_overrides={"kind": pl.String, "goal": pl.String,

@@ -2,7 +2,8 @@
 -- of every arc with at least $min_events traversal events; sparser arcs are left out.
 -- Features as the trees take them: ct_s (seconds since midnight), day_of_week (0 Sunday),
 -- speed_cm_s, prior_arc (-1 none), goal, year, month, date (day of month).
--- sample_weight = support (Viterbi paths that found the traversal), times an age weight
+-- sample_weight = support_share (the share of the Viterbi paths reaching past the traversal that
+-- found it: support counts alone would favour traversals early in a trace), times an age weight
 -- 0.5 ^ (age_days / $half_life_days) when $half_life_days is not null (null: all data equal).
 -- age_days counts back from the newest traversal in the table. Rows sorted for reproducible fits.
 
@@ -21,7 +22,8 @@ with traversals as (
         year,
         month,
         date,
-        support
+        support,
+        support_share
     from events
     where kind = 'traversal' and weight is not null and isfinite(weight)
 ),
@@ -69,8 +71,9 @@ final as (
         month,
         date,
         support,
+        support_share,
         age_days,
-        support * case
+        support_share * case
             when $half_life_days::double is null then 1.0
             else pow(0.5, age_days / $half_life_days::double)
         end as sample_weight

@@ -21,7 +21,7 @@ from pipeline.world import World, load_world
 LUNCH = (11 * 3600 + 1800, 13 * 3600 + 1800)
 START = datetime(2025, 3, 3, tzinfo=UTC)  # a Monday
 DAYS = 21
-COUNTS = {12: 400, 13: 400, **{a: 150 for a in (10, 11, 14, 15, 16, 17, 18, 19, 20, 21)},
+COUNTS = {12: 400, 13: 400, **{a: 150 for a in (14, 15, 17, 19, 21)},
           **{a: 40 for a in (1, 2, 3, 4, 5, 30, 31, 32, 33, 34, 50, 51, 52, 53)},
           40: 10, 41: 10}
 SPARSE = (40, 41)
@@ -76,7 +76,7 @@ def _row(w: World, arc: int, weight: float, when: datetime, rng: np.random.Gener
         "prior_arc": int(rng.choice(nbrs)), "goal": str(rng.choice(w.tasks.stops)),
         "year": when.year, "month": when.month, "date": when.day,
         "day_of_week": (when.weekday() + 1) % 7, "support": int(rng.integers(1, 4)),
-        "blame": "none",
+        "support_share": float(rng.choice([0.5, 1.0])), "blame": "none",
     }
 
 

@@ -51,7 +51,7 @@ def test_training_set_leaves_out_sparse_arcs_and_recoveries(dp: DataPaths) -> No
     assert dict(counts.iter_rows()) == {a: n for a, n in le.COUNTS.items() if n >= 25}
     assert ts["weight"].to_numpy().max() < 10  # the recovery events (weight 30) are not training data
     assert set(FEATURES) <= set(ts.columns)
-    assert (ts["sample_weight"] == ts["support"].cast(pl.Float64)).all()
+    assert (ts["sample_weight"] == ts["support_share"]).all()
     assert ts.select(["arc", "trace", "event"]).equals(ts.select(["arc", "trace", "event"]).sort(
         ["arc", "trace", "event"]))
 
@@ -65,7 +65,7 @@ def test_min_events_is_a_bound_parameter(dp: DataPaths) -> None:
 
 def test_half_life_weights_older_events_less(dp: DataPaths) -> None:
     ts = db.query(dp, "training_set", min_events=25, half_life_days=7.0)
-    factor = (ts["sample_weight"] / ts["support"]).to_numpy()
+    factor = (ts["sample_weight"] / ts["support_share"]).to_numpy()
     expect = 0.5 ** (ts["age_days"].to_numpy() / 7.0)
     assert np.abs(factor - expect).max() < 1e-12
     assert factor.max() <= 1.0 and factor.min() < 0.25  # three weeks of data

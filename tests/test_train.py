@@ -111,7 +111,7 @@ def test_train_all_is_reproducible_and_reports(dp: DataPaths, tmp_path: Path) ->
     again = train.train_all(dp, min_events=25, seed=0)
     assert again == first
     assert {p: p.read_bytes() for p in again.files} == snapshot
-    assert first.arcs_with_trees == 26 and first.arcs_left_out == le.SPARSE
+    assert first.arcs_with_trees == len(le.COUNTS) - len(le.SPARSE) and first.arcs_left_out == le.SPARSE
     assert (first.events_min, first.events_max) == (40, 400)
     assert 1 <= first.mean_leaves <= 4
     assert first.mean_nodes == pytest.approx(2 * first.mean_leaves - 1)

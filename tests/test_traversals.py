@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import polars as pl
 import pytest
@@ -12,6 +14,7 @@ from pipeline.pomdp import DIRS, Model, compile_world
 from pipeline.traversals import (
     Blame,
     CellRoutes,
+    PathFound,
     Traversal,
     events_table,
     merge_paths,
@@ -37,7 +40,7 @@ def walk(model: Model, nodes: list[str], detour: tuple[str, int] | None = None
     """
     routes = CellRoutes(model)
     cells: list[int] = [model.node_cell[nodes[0]]]
-    for a, b in zip(nodes, nodes[1:], strict=False):
+    for a, b in itertools.pairwise(nodes):
         seg = routes.route(model.node_cell[a], model.node_cell[b])
         cells.extend(seg[1:])
         if detour and b == detour[0]:
@@ -78,7 +81,7 @@ def test_straight_route_gives_its_arcs_at_weight_about_one(model: Model) -> None
     trs = path_traversals(model, CellRoutes(model), states, steps)
     assert [t.arc for t in trs] == ARCS
     assert [t.prior_arc for t in trs] == [-1, *ARCS[:-1]]
-    ev = events_table(model, steps, merge_paths([(0, 1.0, trs)]))
+    ev = events_table(model, steps, merge_paths([PathFound(0, len(states) - 1, 1.0, trs)]))
     w = dict(zip(ev["arc"].to_list(), ev["weight"].to_list(), strict=True))
     assert w[3] == pytest.approx(1.0)  # a straight stretch between two straight junctions
     # turning at a junction costs time: shared between the arcs that meet there
@@ -124,11 +127,18 @@ def test_paths_that_agree_merge_into_one_event_with_support(model: Model) -> Non
     a = path_traversals(model, routes, states, steps)
     shifted = [Traversal(t.kind, t.arc, t.entry_step + 1, t.exit_step + 1, t.time_s,
                          t.prior_arc, t.blame) for t in a]
-    merged = merge_paths([(0, 0.9, a), (1, 0.7, a), (2, 0.8, shifted)])
-    assert [t.arc for t, _ in merged] == ARCS
-    assert all(s == 3 for _, s in merged[1:])  # short arcs may not overlap enough when shifted
+    end = len(states) - 1
+    merged = merge_paths([PathFound(0, end, 0.9, a), PathFound(1, end, 0.7, a),
+                          PathFound(2, end + 1, 0.8, shifted)])
+    assert [e.traversal.arc for e in merged] == ARCS
+    assert all(e.support == 3 and e.share == 1.0 for e in merged[1:])
     # the most confident path's version is kept
-    assert all(t.entry_step == o.entry_step for (t, _), o in zip(merged, a, strict=True))
+    assert all(e.traversal.entry_step == o.entry_step for e, o in zip(merged, a, strict=True))
+    # a traversal only one of three paths could reach, found by it, has full share
+    late = Traversal("traversal", 99, end + 5, end + 6, 1.0, -1, "none")
+    short = [PathFound(0, 10, 0.9, []), PathFound(1, 20, 0.9, []), PathFound(2, end + 6, 0.5,
+                                                                          [late])]
+    assert [(e.support, e.share) for e in merge_paths(short)] == [(1, 1.0)]
 
 
 def test_naive_jumps_are_expanded_along_the_cell_graph(model: Model) -> None:
@@ -146,6 +156,7 @@ def test_events_of_real_traces(small_dataset: DataPaths) -> None:
         steps = tables.read_partition("steps", small_dataset.steps, trace)
         assert ev.height > 5
         assert (ev["weight"] > 0).all() and (ev["support"] >= 1).all()
+        assert ev["support_share"].is_between(0.0, 1.0, closed="right").all()
         assert (ev["exit_step"] >= ev["entry_step"]).all()
         assert (ev["exit_step"] < steps.height).all()
         assert set(ev["kind"].unique().to_list()) <= {"traversal", "recovery"}

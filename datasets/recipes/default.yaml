@@ -12,3 +12,4 @@ time_of_day:
   - {from: "07:00", to: "19:00", weight: 0.6}
   - {from: "11:00", to: "14:00", weight: 0.4}
 noise_scale: 1.0
+explore: 0.5   # route noise of data collection: alternatives get traversals too

@@ -20,13 +20,10 @@ nodes:
   - {id: A2, x: 16, y: 0, kind: door}
   - {id: A3, x: 24, y: 0, kind: door}
   - {id: A4, x: 32, y: 0, kind: junction}
-  - {id: L40_m4, x: 40, y: -4, kind: lobby}
   - {id: L40_0, x: 40, y: 0, kind: lobby}
   - {id: L40_4, x: 40, y: 4, kind: lobby}
-  - {id: L46_m4, x: 46, y: -4, kind: lobby}
   - {id: L46_0, x: 46, y: 0, kind: lobby}
   - {id: L46_4, x: 46, y: 4, kind: lobby}
-  - {id: L52_m4, x: 52, y: -4, kind: lobby}
   - {id: L52_0, x: 52, y: 0, kind: lobby}
   - {id: L52_4, x: 52, y: 4, kind: lobby}
   - {id: B0, x: 58, y: 0, kind: junction}
@@ -55,18 +52,13 @@ arcs:
   - {id: 3, from: A2, to: A3, type: corridor, corridor: A}
   - {id: 4, from: A3, to: A4, type: corridor, corridor: A}
   - {id: 5, from: A4, to: L40_0, type: corridor, corridor: A}
-  # the lobby: a 3 x 3 mesh
-  - {id: 10, from: L40_m4, to: L46_m4, type: lobby, corridor: lobby}
-  - {id: 11, from: L46_m4, to: L52_m4, type: lobby, corridor: lobby}
+  # the lobby: two rows of a mesh (tables and food carts between them)
   - {id: 12, from: L40_0, to: L46_0, type: lobby, corridor: lobby}
   - {id: 13, from: L46_0, to: L52_0, type: lobby, corridor: lobby}
   - {id: 14, from: L40_4, to: L46_4, type: lobby, corridor: lobby}
   - {id: 15, from: L46_4, to: L52_4, type: lobby, corridor: lobby}
-  - {id: 16, from: L40_m4, to: L40_0, type: lobby, corridor: lobby}
   - {id: 17, from: L40_0, to: L40_4, type: lobby, corridor: lobby}
-  - {id: 18, from: L46_m4, to: L46_0, type: lobby, corridor: lobby}
   - {id: 19, from: L46_0, to: L46_4, type: lobby, corridor: lobby}
-  - {id: 20, from: L52_m4, to: L52_0, type: lobby, corridor: lobby}
   - {id: 21, from: L52_0, to: L52_4, type: lobby, corridor: lobby}
   # corridor B, west to east
   - {id: 30, from: L52_0, to: B0, type: corridor, corridor: B}
