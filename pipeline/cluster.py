@@ -154,21 +154,29 @@ def task_key(dp: DataPaths, file: Path, settings: Settings) -> str:
 
 
 def _results(futures: dict[Future[Any], Path]) -> Iterator[tuple[str, list[Manifest], float]]:
-    """(trace, manifests, seconds) per finished task, in completion order (as run._worker)."""
-    for fut in as_completed(futures):  # type: ignore[no-untyped-call]
-        file = futures[fut]
+    """(trace, manifests, seconds) per finished task, in completion order (as run._worker).
+
+    Each result is released once fetched, so that a worker dying later does not make the
+    scheduler recompute (and report as up to date) a trace that is already done.
+    """
+    pending = dict(futures)
+    for fut in as_completed(list(pending)):  # type: ignore[no-untyped-call]
+        file = pending.pop(fut)
         try:
-            yield fut.result()
+            result: tuple[str, list[Manifest], float] = fut.result()
         except KilledWorker as exc:
-            yield trace_id(file), [Manifest("process", trace_id(file), "rejected",
-                                            f"{file}: set aside, every worker that ran it died "
-                                            f"({exc})")], 0.0
+            result = (trace_id(file), [Manifest("process", trace_id(file), "rejected",
+                                                f"{file}: set aside, every worker that ran it "
+                                                f"died ({exc})")], 0.0)
+        fut.release()
+        yield result
 
 
 def process_traces_on_cluster(dp: DataPaths, files: Iterable[Path], settings: Settings,
                               scheduler: str, progress: bool = True) -> list[Manifest]:
-    """process_traces with one task per trace on a Dask cluster; same files written, same
-    manifests returned (in trace order), one progress line per finished trace on stderr."""
+    """process_traces with one task per trace on a Dask cluster: the same files written and
+    the manifests of what ran, in trace order (for a trace rerun after its worker died, of the
+    attempt that finished); one progress line per finished trace on stderr."""
     todo = sorted(set(files))
     # Workers may run in another directory: they get absolute paths. Tables name a file inside
     # the data root relative to the root, so this changes no output for the usual layout.
@@ -181,10 +189,10 @@ def process_traces_on_cluster(dp: DataPaths, files: Iterable[Path], settings: Se
             print(f"dask: {client.scheduler_info()['address']}, {n} workers, {len(todo)} traces; "
                   f"dashboard {link or 'none (bokeh is not installed on the scheduler)'}",
                   file=sys.stderr, flush=True)
-        futures = {client.submit(run._worker, (dp, f, settings), key=task_key(dp, f, settings),
-                                 pure=False, retries=RETRIES): f for f in todo}
+        tasks = {client.submit(run._worker, (dp, f, settings), key=task_key(dp, f, settings),
+                               pure=False, retries=RETRIES): f for f in todo}
         done: dict[str, list[Manifest]] = {}
-        run._report(_kept(_results(futures), done), len(todo), time.perf_counter(), progress)
+        run._report(_kept(_results(tasks), done), len(todo), time.perf_counter(), progress)
     return [m for f in todo for m in done[trace_id(f)]]
 
 

@@ -23,7 +23,7 @@ from pipeline import cluster, tables, train
 from pipeline.errors import ClusterError
 from pipeline.manifest import Manifest, read_manifest
 from pipeline.paths import DataPaths
-from pipeline.run import Settings, process_traces
+from pipeline.run import STAGES, Settings, process_traces
 
 # Workers unpickle the kill plugin by value: this module is not importable in their processes.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -136,7 +136,9 @@ def test_trace_that_kills_every_worker_is_set_aside(small_raw: Path, tmp_path: P
     [aside] = [m for m in ran if m.trace == victim.stem]
     assert (aside.stage, aside.status) == ("process", "rejected")
     assert str(victim) in aside.reason and "died" in aside.reason
-    assert [m.status for m in ran if m.trace == files[1].stem] == ["ok", "ok", "ok"]
+    # The other trace is done, on disk (its result may have been lost with a worker and redone).
+    assert all(m.status == "ok" for m in ran if m.trace == files[1].stem)
+    assert [read_manifest(dp, s, files[1].stem) is not None for s in STAGES] == [True] * 3
 
 
 def bad_raw(small_raw: Path, folder: Path) -> list[Path]:
