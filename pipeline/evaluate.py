@@ -49,6 +49,14 @@ def _single_path_events(model: Any, routes: CellRoutes, states: np.ndarray,
     return events_table(model, steps, merge_paths([PathFound(0, len(states) - 1, 1.0, trs)]))
 
 
+def true_events(dp: DataPaths, trace: str, blame: Blame = Blame.CONNECTION) -> pl.DataFrame:
+    """The traversals of a trace's true state sequence (events schema; needs the truth channel)."""
+    model = trace_model(dp, trace)
+    steps = tables.read_partition("steps", dp.steps, trace)
+    states = tables.read_partition("truth", dp.truth, trace)["state"].to_numpy()
+    return _single_path_events(model, CellRoutes(model), states, steps, blame)
+
+
 def match(recovered: pl.DataFrame, truth: pl.DataFrame) -> pl.DataFrame:
     """Recovered traversals with their matched true weight (schema ``recoveries`` less method)."""
     rec = recovered.filter(pl.col("kind") == "traversal")

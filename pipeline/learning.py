@@ -16,7 +16,7 @@ import statistics
 import sys
 import time
 from dataclasses import dataclass
-from datetime import date, datetime, timedelta
+from datetime import UTC, date, datetime, timedelta
 from typing import Any
 
 import numpy as np
@@ -24,9 +24,11 @@ import polars as pl
 import pyarrow as pa
 
 from pipeline import costs, db
-from pipeline.catalog import dataset_world
+from pipeline.catalog import dataset_world, ingested_traces, trace_row
 from pipeline.costs import FEATURES, CostLookup, Situation
 from pipeline.datasets import RunSpec
+from pipeline.errors import SitcostError
+from pipeline.evaluate import true_events
 from pipeline.paths import DataPaths
 from pipeline.planner import Planner
 from pipeline.simulate import simulate_run
@@ -57,11 +59,21 @@ class StaticPlanner(Planner):
 
 
 class OraclePlanner(Planner):
-    """Plans with the world's true schedule: weight = the slowdown in force on each arc."""
+    """Plans with what the simulator really does: each arc's true weight when unobstructed
+    (from the truth channel) times the slowdown the world's schedule puts on it at that time.
+
+    The schedule alone is no upper bound: an arc with turns or doors costs more than its
+    length even when clear, and every learner sees that too.
+    """
+
+    def __init__(self, world: World, base: dict[int, float]) -> None:
+        super().__init__(world, None)
+        self.base = {a: base.get(a, costs.DEFAULT_WEIGHT) for a in world.arcs}
 
     def situation_weights(self, when: datetime, goal: str, prior_arc: int | None
                           ) -> tuple[dict[int, float], dict[int, tuple[str, ...]]]:
-        return schedule_weights(self.world, when), {}
+        sched = schedule_weights(self.world, when)
+        return {a: self.base[a] * sched[a] for a in self.base}, {}
 
 
 def schedule_weights(world: World, when: datetime) -> dict[int, float]:
@@ -73,6 +85,16 @@ def schedule_weights(world: World, when: datetime) -> dict[int, float]:
                 if rule.area.contains(arc):
                     out[arc.id] *= rule.slowdown
     return out
+
+
+def clear_weights(world: World, truth: pl.DataFrame) -> dict[int, float]:
+    """Per-arc mean true weight of traversals while no schedule rule was slowing the arc."""
+    mid = ((truth["entry_ns"] + truth["exit_ns"]) // 2).to_list()
+    clear = [schedule_weights(world, datetime.fromtimestamp(t / 1e9, tz=UTC).replace(
+        tzinfo=None))[a] == 1.0 for t, a in zip(mid, truth["arc"].to_list(), strict=True)]
+    g = (truth.filter(pl.Series(clear) & (pl.col("kind") == "traversal"))
+         .group_by("arc").agg(pl.col("weight").mean()))
+    return dict(zip(g["arc"].to_list(), g["weight"].to_list(), strict=True))
 
 
 def lookup_from(fitted: dict[int, FittedTree]) -> CostLookup:
@@ -194,6 +216,31 @@ def paper_findings(lookup: CostLookup, world: World, first_day: date, speed_cm_s
     return out
 
 
+def schedule_findings(lookup: CostLookup, world: World, first_day: date, speed_cm_s: float
+                      ) -> list[dict[str, Any]]:
+    """Per schedule rule: the learned weight of its area inside its window and 6 h away."""
+    have = set(lookup.tree_arcs())
+    out = []
+    for rule in world.schedule:
+        arcs = [a.id for a in world.arcs.values()
+                if rule.area.contains(a) and a.id in have and a.type != "door"]
+        day = next(first_day + timedelta(days=d) for d in range(7)
+                   if (first_day + timedelta(days=d)).weekday() in rule.days)
+        midnight = datetime.combine(day, datetime.min.time())
+        inside = midnight + timedelta(seconds=(rule.start_s + rule.end_s) // 2)
+        outside = inside + timedelta(hours=6) if inside.hour < 18 else inside - timedelta(hours=6)
+        row: dict[str, Any] = {"rule": rule.name, "slowdown": rule.slowdown,
+                               "arcs_with_trees": len(arcs)}
+        for key, when in (("inside", inside), ("outside", outside)):
+            w = lookup.weights(Situation(when, speed_cm_s), arcs).weights if arcs else {}
+            row[key] = {"when": when.isoformat(timespec="minutes"),
+                        "mean_weight": round(statistics.fmean(w.values()), 4) if w else None}
+        if row["inside"]["mean_weight"] and row["outside"]["mean_weight"]:
+            row["ratio"] = round(row["inside"]["mean_weight"] / row["outside"]["mean_weight"], 3)
+        out.append(row)
+    return out
+
+
 # ------------------------------------------------------------------------ planning benefit
 @dataclass(frozen=True)
 class Task:
@@ -203,8 +250,13 @@ class Task:
     seed: int
 
 
-def benefit_tasks(world: World, n: int, first_day: date, days: int, seed: int) -> list[Task]:
-    """Tasks between the world's stops at times spread over the week (07:00-19:00)."""
+def benefit_tasks(world: World, n: int, first_day: date, days: int, seed: int,
+                  repeats: int = 3) -> list[Task]:
+    """Tasks between the world's stops at times spread over the week (07:00-19:00).
+
+    Each task is run ``repeats`` times with different seeds: one run's sensor noise, missed
+    turns and random obstacles vary its travel time more than a route choice does.
+    """
     rng = np.random.default_rng(seed)
     stops = list(world.tasks.stops)
     out = []
@@ -213,7 +265,8 @@ def benefit_tasks(world: World, n: int, first_day: date, days: int, seed: int) -
         minute = int(rng.integers(7 * 60, 19 * 60))
         when = (datetime.combine(first_day, datetime.min.time())
                 + timedelta(days=int(rng.integers(days)), minutes=minute))
-        out.append(Task(stops[int(a)], stops[int(b)], when, seed * 100_003 + i))
+        out.extend(Task(stops[int(a)], stops[int(b)], when, (seed * 100_003 + i) * 16 + r)
+                   for r in range(repeats))
     return out
 
 
@@ -237,9 +290,13 @@ def captured(default: np.ndarray, learned: np.ndarray, oracle: np.ndarray) -> fl
 
 
 # -------------------------------------------------------------------------------- the report
+def traces_with_truth(dp: DataPaths) -> list[str]:
+    return [t for t in ingested_traces(dp) if trace_row(dp, t)["has_truth"]]
+
+
 def learning_report(dp: DataPaths, tasks: int = 200, curve: tuple[int, ...] = (10, 25, 50, 100),
-                    seed: int = 0, jobs: int = 1, min_events: int = 25, folds: int = 10
-                    ) -> dict[str, Any]:
+                    seed: int = 0, jobs: int = 1, min_events: int = 25, folds: int = 10,
+                    repeats: int = 3) -> dict[str, Any]:
     """Every figure of issue 4 for the dataset at dp (see the module docstring)."""
     t0 = time.perf_counter()
     world = dataset_world(dp)
@@ -266,26 +323,43 @@ def learning_report(dp: DataPaths, tasks: int = 200, curve: tuple[int, ...] = (1
     report: dict[str, Any] = {"dataset": str(dp.root), "world": world.name,
                               "summary": {"paper": PAPER, "ours": ours}}
     print("findings and held-out errors...", file=sys.stderr, flush=True)
-    report["findings"] = paper_findings(lookup, world, first, speed)
+    report["findings"] = {"schedule": schedule_findings(lookup, world, first, speed)}
+    if {"2", "3", "8"} <= {a.corridor for a in world.arcs.values()}:
+        report["findings"]["paper"] = paper_findings(lookup, world, first, speed)
     report["situation_matters"] = heldout_errors(training, seed=seed, folds=folds)
     print(f"planning benefit on {tasks} tasks...", file=sys.stderr, flush=True)
+    with_truth = traces_with_truth(dp)
+    truth = pl.concat([true_events(dp, t) for t in with_truth]) if with_truth else None
+    if truth is None:
+        raise SitcostError(f"{dp.root}: no trace has the truth channel: no oracle to compare")
     days = max(1, (last - first).days + 1)
-    task_list = benefit_tasks(world, tasks, first, min(days, 7), seed)
+    task_list = benefit_tasks(world, tasks, first, min(days, 7), seed, repeats)
     times = {
         "default": travel_times(Planner(world, None), task_list, jobs),
         "arc_mean": travel_times(StaticPlanner(world, arc_means(training)), task_list, jobs),
         "learned": travel_times(Planner(world, lookup), task_list, jobs),
-        "oracle": travel_times(OraclePlanner(world, None), task_list, jobs),
+        "oracle": travel_times(OraclePlanner(world, clear_weights(world, truth)), task_list,
+                               jobs),
     }
-    benefit: dict[str, Any] = {"tasks": tasks, "mean_travel_s": {
+    benefit: dict[str, Any] = {"tasks": tasks, "runs_per_task": repeats, "mean_travel_s": {
         k: round(float(v.mean()), 2) for k, v in times.items()}}
     benefit["share_of_oracle_improvement"] = {
         k: captured(times["default"], times[k], times["oracle"]) for k in ("arc_mean", "learned")}
+    benefit["share_of_situation_dependent_improvement"] = captured(
+        times["arc_mean"], times["learned"], times["oracle"])
+    obstructed = np.array([any(w > 1.0 for w in schedule_weights(world, t.when).values())
+                           for t in task_list])
+    benefit["by_situation"] = {
+        name: {"runs": int(mask.sum()), **{k: round(float(v[mask].mean()), 2)
+                                            for k, v in times.items()}}
+        for name, mask in (("schedule_active", obstructed), ("schedule_clear", ~obstructed))
+        if mask.any()}
     traces = sorted(training["trace"].unique().to_list())
     points = []
     for n in [c for c in curve if c < len(traces)] + [len(traces)]:
         print(f"learning curve: {n} traces...", file=sys.stderr, flush=True)
         subset = training.filter(pl.col("trace").is_in(traces[:n]))
+        subset = subset.filter(pl.len().over("arc") >= min_events)
         got = fit_all(subset, one_se=False, seed=seed, folds=folds) if subset.height else {}
         t = (travel_times(Planner(world, lookup_from(got)), task_list, jobs) if got
              else times["default"])
