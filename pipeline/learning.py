@@ -120,7 +120,14 @@ def split_traces(traces: list[str], holdout: float, seed: int) -> tuple[list[str
     return sorted(set(traces) - set(held)), held
 
 
-def heldout_errors(training: pl.DataFrame, holdout: float = 0.2, seed: int = 0,
+def _errors(pred: np.ndarray, y: np.ndarray) -> dict[str, float]:
+    err = pred - y
+    return {"mae": round(float(np.mean(np.abs(err))), 4),
+            "rmse": round(float(np.sqrt(np.mean(err**2))), 4),
+            "median_relative_error": round(float(np.median(np.abs(err) / y)), 4)}
+
+
+def heldout_errors(training: pl.DataFrame, world: World, holdout: float = 0.2, seed: int = 0,
                    folds: int = 10) -> dict[str, Any]:
     """Errors on held-out traces' traversals: trees vs per-arc mean vs per-arc hour-of-week mean.
 
@@ -148,12 +155,13 @@ def heldout_errors(training: pl.DataFrame, holdout: float = 0.2, seed: int = 0,
                         test["how_mean"].fill_null(0.0).to_numpy())
     out: dict[str, Any] = {"train_traces": len(fit_on), "heldout_traces": len(held),
                            "heldout_traversals": int(test.height), "arcs": len(fitted)}
-    for name, pred in (("trees", tree_pred), ("arc_mean", mean_pred),
-                       ("hour_of_week_mean", how_pred)):
-        err = pred - y
-        out[name] = {"mae": round(float(np.mean(np.abs(err))), 4),
-                     "rmse": round(float(np.sqrt(np.mean(err**2))), 4),
-                     "median_relative_error": round(float(np.median(np.abs(err) / y)), 4)}
+    preds = (("trees", tree_pred), ("arc_mean", mean_pred), ("hour_of_week_mean", how_pred))
+    for name, pred in preds:
+        out[name] = _errors(pred, y)
+    kind = np.array([world.arcs[a].type for a in test["arc"].to_list()])
+    out["by_arc_type"] = {t: {"traversals": int((kind == t).sum()),
+                              **{n: _errors(p[kind == t], y[kind == t]) for n, p in preds}}
+                          for t in sorted(set(kind.tolist()))}
     base = out["arc_mean"]["rmse"]
     out["rmse_reduction_vs_arc_mean"] = round(1 - out["trees"]["rmse"] / base, 4) if base else 0
     return out
@@ -294,7 +302,8 @@ def traces_with_truth(dp: DataPaths) -> list[str]:
     return [t for t in ingested_traces(dp) if trace_row(dp, t)["has_truth"]]
 
 
-def learning_report(dp: DataPaths, tasks: int = 200, curve: tuple[int, ...] = (10, 25, 50, 100),
+def learning_report(dp: DataPaths, tasks: int = 200,
+                    curve: tuple[int, ...] = (10, 25, 50, 75, 100, 150),
                     seed: int = 0, jobs: int = 1, min_events: int = 25, folds: int = 10,
                     repeats: int = 3) -> dict[str, Any]:
     """Every figure of issue 4 for the dataset at dp (see the module docstring)."""
@@ -326,7 +335,7 @@ def learning_report(dp: DataPaths, tasks: int = 200, curve: tuple[int, ...] = (1
     report["findings"] = {"schedule": schedule_findings(lookup, world, first, speed)}
     if {"2", "3", "8"} <= {a.corridor for a in world.arcs.values()}:
         report["findings"]["paper"] = paper_findings(lookup, world, first, speed)
-    report["situation_matters"] = heldout_errors(training, seed=seed, folds=folds)
+    report["situation_matters"] = heldout_errors(training, world, seed=seed, folds=folds)
     print(f"planning benefit on {tasks} tasks...", file=sys.stderr, flush=True)
     with_truth = traces_with_truth(dp)
     truth = pl.concat([true_events(dp, t) for t in with_truth]) if with_truth else None
