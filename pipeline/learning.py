@@ -267,7 +267,7 @@ def benefit_tasks(world: World, n: int, first_day: date, days: int, seed: int,
     """
     rng = np.random.default_rng(seed)
     stops = list(world.tasks.stops)
-    out = []
+    out: list[Task] = []
     for i in range(n):
         a, b = rng.choice(len(stops), size=2, replace=False)
         minute = int(rng.integers(7 * 60, 19 * 60))
