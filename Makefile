@@ -17,6 +17,10 @@ SITCOST  := $(VENV)/bin/sitcost --data $(DATA)
 INSTALLED := $(VENV)/.installed
 RAW_DONE := $(DATA)/raw/.complete
 PROCESSED := $(DATA)/.stamps/processed
+TRAINED := $(DATA)/models/costs.parquet
+SUFFIX := $(if $(filter default,$(DATASET)),,-$(DATASET))
+ROUNDS ?= 3
+PER_ROUND ?= 20
 RAW_FILES = $(wildcard $(DATA)/raw/*.mcap)
 # The listing of raw files (name, size, mtime), rewritten only when it changes: a trace copied in
 # with an old mtime still counts as new.
@@ -25,11 +29,13 @@ _ := $(shell mkdir -p $(DATA)/.stamps && find $(DATA)/raw -maxdepth 1 -name '*.m
 	-printf '%f %s %T@\n' 2>/dev/null | sort > $(RAW_LIST).new; \
 	cmp -s $(RAW_LIST).new $(RAW_LIST) && rm -f $(RAW_LIST).new || mv -f $(RAW_LIST).new $(RAW_LIST))
 
-.PHONY: all help venv data process eval test lint typecheck check bench paper noisy grid-eval clean distclean
+.PHONY: all help venv data process train eval learning loop test lint typecheck check bench \
+	paper noisy grid-eval clean distclean
 
 all: venv ## set up, simulate the default dataset and run the whole pipeline
 	@$(MAKE) --no-print-directory data
 	@$(MAKE) --no-print-directory process
+	@$(MAKE) --no-print-directory train
 
 help: ## list the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -58,16 +64,29 @@ $(PROCESSED): $(INSTALLED) $(RAW_LIST) $(RAW_FILES)
 	$(SITCOST) process --jobs $(JOBS)
 	@touch $@
 
-eval: process ## recovery accuracy against ground truth -> reports/recovery.json
-	$(SITCOST) eval --jobs $(JOBS) --out reports/recovery$(if $(filter default,$(DATASET)),,-$(DATASET)).json
+train: $(TRAINED) ## fit the per-arc regression trees and export the cost lookup
 
-paper: venv ## the paper-scale dataset (651 exposition traces) through the per-trace stages
+$(TRAINED): $(PROCESSED)
+	$(SITCOST) train
+
+eval: process ## recovery accuracy against ground truth -> reports/recovery.json
+	$(SITCOST) eval --jobs $(JOBS) --out reports/recovery$(SUFFIX).json
+
+learning: train ## what the learned costs are worth (findings, held-out, planning) -> reports/learning.json
+	$(SITCOST) learning --jobs $(JOBS) --out reports/learning$(SUFFIX).json
+
+loop: train ## ROUNDS rounds of plan -> execute -> log -> learn with PER_ROUND new runs each
+	$(SITCOST) loop --recipe $(DATASET) --rounds $(ROUNDS) --per-round $(PER_ROUND) --jobs $(JOBS)
+
+paper: venv ## the paper-scale dataset (651 exposition tours): simulate, process, train
 	@$(MAKE) --no-print-directory DATASET=paper data
 	@$(MAKE) --no-print-directory DATASET=paper process
+	@$(MAKE) --no-print-directory DATASET=paper train
 
 noisy: venv ## the default dataset with doubled sensor and dead-reckoning noise
 	@$(MAKE) --no-print-directory DATASET=noisy data
 	@$(MAKE) --no-print-directory DATASET=noisy process
+	@$(MAKE) --no-print-directory DATASET=noisy train
 
 grid-eval: venv ## grid testbed: A* and SA* on the study's 28 test maps -> reports/grid.json
 	$(VENV)/bin/sitcost grid eval --maps test --jobs $(JOBS) --report reports/grid.json
