@@ -18,7 +18,6 @@ INSTALLED := $(VENV)/.installed
 RAW_DONE := $(DATA)/raw/.complete
 PROCESSED := $(DATA)/.stamps/processed
 TRAINED := $(DATA)/models/costs.parquet
-SUFFIX := $(if $(filter default,$(DATASET)),,-$(DATASET))
 ROUNDS ?= 3
 PER_ROUND ?= 20
 RAW_FILES = $(wildcard $(DATA)/raw/*.mcap)
@@ -69,11 +68,11 @@ train: $(TRAINED) ## fit the per-arc regression trees and export the cost lookup
 $(TRAINED): $(PROCESSED)
 	$(SITCOST) train
 
-eval: process ## recovery accuracy against ground truth -> reports/recovery.json
-	$(SITCOST) eval --jobs $(JOBS) --out reports/recovery$(SUFFIX).json
+eval: process ## recovery accuracy against ground truth -> reports/recovery.json[DATASET]
+	$(SITCOST) eval --jobs $(JOBS) --out reports/recovery.json --key $(DATASET)
 
-learning: train ## what the learned costs are worth (findings, held-out, planning) -> reports/learning.json
-	$(SITCOST) learning --jobs $(JOBS) --out reports/learning$(SUFFIX).json
+learning: train ## what learned costs are worth (findings, held-out, planning) -> reports/learning.json[DATASET]
+	$(SITCOST) learning --jobs $(JOBS) --out reports/learning.json --key $(DATASET)
 
 loop: train ## ROUNDS rounds of plan -> execute -> log -> learn with PER_ROUND new runs each
 	$(SITCOST) loop --recipe $(DATASET) --rounds $(ROUNDS) --per-round $(PER_ROUND) --jobs $(JOBS)

@@ -80,14 +80,24 @@ def cmd_stage(args: argparse.Namespace) -> int:
     return 0
 
 
+def _merge_into(path: Path, key: str, value: object) -> None:
+    """Set ``key`` of the JSON object in ``path`` (created if absent), atomically."""
+    import orjson
+
+    from pipeline.manifest import write_atomic
+
+    doc = orjson.loads(path.read_bytes()) if path.exists() else {}
+    doc[key] = value
+    write_atomic(path, _dump(doc).encode())
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     from pipeline.evaluate import evaluate_recovery
 
-    report = evaluate_recovery(_dp(args), out=Path(args.out) if args.out else None,
-                               jobs=args.jobs)
-    import orjson
-
-    print(orjson.dumps(report, option=orjson.OPT_INDENT_2).decode())
+    report = evaluate_recovery(_dp(args), jobs=args.jobs)
+    if args.out:
+        _merge_into(Path(args.out), args.key or Path(args.data).name, report)
+    print(_dump(report))
     return 0
 
 
@@ -184,13 +194,11 @@ def cmd_loop(args: argparse.Namespace) -> int:
 
 def cmd_learning(args: argparse.Namespace) -> int:
     from pipeline.learning import learning_report
-    from pipeline.manifest import write_atomic
 
     report = learning_report(_dp(args), tasks=args.tasks, jobs=args.jobs, seed=args.seed)
-    text = _dump(report)
     if args.out:
-        write_atomic(Path(args.out), text.encode())
-    print(text)
+        _merge_into(Path(args.out), args.key or Path(args.data).name, report)
+    print(_dump(report))
     return 0
 
 
@@ -242,7 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
         s.set_defaults(fn=cmd_stage, stage=stage)
 
     s = sub.add_parser("eval", help="recovery accuracy against the truth channel")
-    s.add_argument("--out", help="write the JSON report here (e.g. reports/recovery.json)")
+    s.add_argument("--out", help="JSON report to add this dataset's figures to "
+                   "(e.g. reports/recovery.json)")
+    s.add_argument("--key", help="the dataset's key in that report (default: the data folder)")
     s.add_argument("--jobs", type=int, default=1, help="worker processes")
     s.set_defaults(fn=cmd_eval)
 
@@ -281,7 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=cmd_loop)
 
     s = sub.add_parser("learning", help="what the learned costs are worth -> learning.json")
-    s.add_argument("--out", help="write the JSON report here (e.g. reports/learning.json)")
+    s.add_argument("--out", help="JSON report to add this dataset's figures to "
+                   "(e.g. reports/learning.json)")
+    s.add_argument("--key", help="the dataset's key in that report (default: the data folder)")
     s.add_argument("--tasks", type=int, default=200, help="planning-benefit tasks (200)")
     s.add_argument("--seed", type=int, default=0, help="seed of splits and tasks (0)")
     s.add_argument("--jobs", type=int, default=1, help="worker processes")
