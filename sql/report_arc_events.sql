@@ -1,0 +1,45 @@
+-- A per-arc page: every event of arc $arc, in time order, with its situation features.
+-- entry is the local wall-clock entry time as text; weekend = Saturday or Sunday.
+
+with arc_events as (
+    select
+        trace,
+        event,
+        kind,
+        weight,
+        entry_ns,
+        duration_s,
+        ct_s,
+        speed_cm_s,
+        prior_arc,
+        goal,
+        day_of_week,
+        support,
+        support_share,
+        blame
+    from events
+    where arc = $arc
+),
+
+final as (
+    select
+        trace,
+        event,
+        kind,
+        strftime(make_timestamp(entry_ns // 1000), '%Y-%m-%d %H:%M:%S') as entry,
+        weight,
+        duration_s,
+        ct_s,
+        speed_cm_s,
+        prior_arc,
+        goal,
+        day_of_week,
+        day_of_week in (0, 6) as weekend,
+        support,
+        support_share,
+        blame
+    from arc_events
+)
+
+select * from final
+order by entry, trace, event
