@@ -40,7 +40,7 @@ def loop_round(dp: DataPaths, recipe: Recipe, round_no: int, per_round: int, job
 
 
 def learning_loop(dp: DataPaths, recipe: Recipe, rounds: int, per_round: int, jobs: int = 1,
-                  start_round: int | None = None) -> list[dict[str, Any]]:
+                  start_round: int | None = None, min_events: int = 25) -> list[dict[str, Any]]:
     """Several rounds; continues after the rounds already in the dataset by default."""
     if start_round is None:
         have = {p.stem for p in dp.raw.glob(f"{recipe.name}-*.mcap")}
@@ -49,6 +49,6 @@ def learning_loop(dp: DataPaths, recipe: Recipe, rounds: int, per_round: int, jo
             start_round += 1
     out = []
     for r in range(start_round, start_round + rounds):
-        out.append(loop_round(dp, recipe, r, per_round, jobs))
+        out.append(loop_round(dp, recipe, r, per_round, jobs, min_events=min_events))
         print(f"round {r}: {out[-1]}", file=sys.stderr, flush=True)
     return out
