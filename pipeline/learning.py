@@ -258,21 +258,28 @@ class Task:
     seed: int
 
 
-def benefit_tasks(world: World, n: int, first_day: date, days: int, seed: int,
-                  repeats: int = 3) -> list[Task]:
-    """Tasks between the world's stops at times spread over the week (07:00-19:00).
+def benefit_tasks(world: World, n: int, first_day: date, seed: int, repeats: int = 3,
+                  times: list[datetime] | None = None) -> list[Task]:
+    """Tasks between the world's stops, at times spread over the week as the robot's runs are.
 
-    Each task is run ``repeats`` times with different seeds: one run's sensor noise, missed
-    turns and random obstacles vary its travel time more than a route choice does.
+    A task's time is one of ``times`` (the dataset's run starts; default: 07:00-19:00 every
+    day) moved into the week from ``first_day``, plus up to an hour. Each task is run
+    ``repeats`` times with different seeds: one run's sensor noise, missed turns and random
+    obstacles vary its travel time more than a route choice does.
     """
     rng = np.random.default_rng(seed)
     stops = list(world.tasks.stops)
+    week0 = datetime.combine(first_day, datetime.min.time())
     out: list[Task] = []
     for i in range(n):
         a, b = rng.choice(len(stops), size=2, replace=False)
-        minute = int(rng.integers(7 * 60, 19 * 60))
-        when = (datetime.combine(first_day, datetime.min.time())
-                + timedelta(days=int(rng.integers(days)), minutes=minute))
+        if times:
+            t = times[int(rng.integers(len(times)))]
+            offset = timedelta(days=(t.weekday() - first_day.weekday()) % 7, hours=t.hour,
+                               minutes=t.minute + int(rng.integers(60)))
+        else:
+            offset = timedelta(days=int(rng.integers(7)), minutes=int(rng.integers(420, 1140)))
+        when = week0 + offset
         out.extend(Task(stops[int(a)], stops[int(b)], when, (seed * 100_003 + i) * 16 + r)
                    for r in range(repeats))
     return out
@@ -314,8 +321,7 @@ def learning_report(dp: DataPaths, tasks: int = 200,
     facts = db.query(dp, "dataset_facts")
     lookup = CostLookup.load(dp.costs)
     fitted = fit_all(training, one_se=False, seed=seed, folds=folds)
-    first = datetime.fromtimestamp(int(facts["first_ns"][0]) / 1e9).date()
-    last = datetime.fromtimestamp(int(facts["last_ns"][0]) / 1e9).date()
+    first = datetime.fromtimestamp(int(facts["first_ns"][0]) / 1e9, tz=UTC).date()
     speed = float(facts["mean_speed_cm_s"][0])
     ev = np.array([f.events for f in fitted.values()])
     ours = {
@@ -341,8 +347,9 @@ def learning_report(dp: DataPaths, tasks: int = 200,
     truth = pl.concat([true_events(dp, t) for t in with_truth]) if with_truth else None
     if truth is None:
         raise SitcostError(f"{dp.root}: no trace has the truth channel: no oracle to compare")
-    days = max(1, (last - first).days + 1)
-    task_list = benefit_tasks(world, tasks, first, min(days, 7), seed, repeats)
+    starts = [datetime.fromtimestamp(ns / 1e9, tz=UTC).replace(tzinfo=None) for ns in
+              db.query(dp, "robot_starts")["start_ns"].to_list()]
+    task_list = benefit_tasks(world, tasks, first, seed, repeats, starts)
     times = {
         "default": travel_times(Planner(world, None), task_list, jobs),
         "arc_mean": travel_times(StaticPlanner(world, arc_means(training)), task_list, jobs),

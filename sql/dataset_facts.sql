@@ -1,5 +1,5 @@
--- Facts about a dataset for the learning report: how many traces and traversals it holds, its
--- time span and the robots' mean commanded speed.
+-- Facts about a dataset for the learning report: how many traces and traversals it holds, when
+-- it starts and the robots' mean commanded speed.
 
 with robot_traces as (
     select trace, start_ns
@@ -11,8 +11,7 @@ traversals as (
     select
         events.trace,
         events.support,
-        events.speed_cm_s,
-        events.entry_ns
+        events.speed_cm_s
     from events
     inner join robot_traces on events.trace = robot_traces.trace
     where events.kind = 'traversal'
@@ -24,7 +23,6 @@ final as (
         count(*) as traversals,
         coalesce(sum(support), 0) as support,
         (select min(start_ns) from robot_traces) as first_ns,
-        max(entry_ns) as last_ns,
         avg(speed_cm_s) as mean_speed_cm_s
     from traversals
 )

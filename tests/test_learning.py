@@ -71,7 +71,7 @@ def test_heldout_split_and_errors(trained: DataPaths) -> None:
 
 def test_task_runs_use_common_random_numbers(trained: DataPaths) -> None:
     world = dataset_world(trained)
-    tasks = benefit_tasks(world, 3, date(2024, 3, 4), 5, seed=2, repeats=2)
+    tasks = benefit_tasks(world, 3, date(2024, 3, 4), seed=2, repeats=2)
     assert len(tasks) == 6 and len({t.seed for t in tasks}) == 6
     training = db.query(trained, "training_set", min_events=5, half_life_days=None)
     a = travel_times(Planner(world, None), tasks, jobs=1)
