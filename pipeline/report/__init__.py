@@ -31,7 +31,7 @@ def cmd_report(args: argparse.Namespace) -> int:
                          recovery=Path(args.recovery) if args.recovery else out / "recovery.json",
                          learning=Path(args.learning) if args.learning else out / "learning.json",
                          grid=Path(args.grid) if args.grid else out / "grid.json",
-                         world=args.world)
+                         world=args.world, key=args.key)
     print(f"wrote {len(files)} pages: {out / 'index.html'}", file=sys.stderr)
     return 0
 
@@ -49,4 +49,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--learning", help="learning report (default: <out>/learning.json)")
     p.add_argument("--grid", help="grid testbed report (default: <out>/grid.json)")
     p.add_argument("--world", help="which world, if the dataset has several")
+    p.add_argument("--key", help="the dataset's key in recovery.json and learning.json "
+                   "(default: the data folder's name)")
     p.set_defaults(fn=cmd_report)

@@ -93,11 +93,28 @@ def read_json(path: Path) -> tuple[dict[str, Any] | None, str]:
     return doc, ""
 
 
+def dataset_entry(doc: dict[str, Any] | None, why: str, key: str, marker: str, path: Path
+                  ) -> tuple[dict[str, Any] | None, str]:
+    """The figures of one dataset in a report file keyed by dataset (``sitcost eval --key``).
+
+    A file that is one dataset's report itself (it has the ``marker`` key) is taken whole.
+    """
+    if doc is None:
+        return None, why
+    if marker in doc:
+        return doc, ""
+    entry = doc.get(key)
+    if isinstance(entry, dict):
+        return entry, ""
+    keys = ", ".join(sorted(map(str, doc))) or "none"
+    return None, f"{path}: no figures for dataset {key!r} (it has: {keys})"
+
+
 def json_notice(path: Path, why: str, how: str) -> str:
-    """The notice for a JSON report that is missing or unreadable."""
+    """The notice for a JSON report that is missing, unreadable or without this dataset."""
     if why == "missing":
         return missing(f"{path.name}", how)
-    return f'<p class="missing">{esc(why)}</p>'
+    return f'<p class="missing">{esc(why)}: run <code>{esc(how)}</code>.</p>'
 
 
 # ------------------------------------------------------------------------------ situations
@@ -621,10 +638,12 @@ def build_report(dp: DataPaths, out_dir: Path = paths.REPORTS, *,
                  recovery: Path = paths.REPORTS / "recovery.json",
                  learning: Path = paths.REPORTS / "learning.json",
                  grid: Path = paths.REPORTS / "grid.json",
-                 world: str | None = None) -> list[Path]:
+                 world: str | None = None, key: str | None = None) -> list[Path]:
     """Write index.html and every page it links into ``out_dir``; returns the files written.
 
     ``situations``: local times drawn side by side (default: :func:`default_situations`).
+    ``key``: the dataset's key in recovery.json and learning.json (default: the data folder's
+    name, as ``make eval`` / ``make learning`` write them).
     Arc pages of arcs that no longer have a tree are removed.
     """
     con = report_connection(dp)
@@ -634,18 +653,18 @@ def build_report(dp: DataPaths, out_dir: Path = paths.REPORTS, *,
         lookup = CostLookup.load(dp.costs) if dp.costs.is_file() else None
         sits = tuple(situations) if situations else default_situations(w, first_day)
         ctx = Context(dp, con, w, lookup, speed, first_day, sits)
-        return _write_pages(ctx, Path(out_dir), recovery, learning, grid)
+        return _write_pages(ctx, Path(out_dir), recovery, learning, grid, key or dp.root.name)
     finally:
         con.close()
 
 
-def _write_pages(ctx: Context, out: Path, recovery: Path, learning: Path, grid: Path
-                 ) -> list[Path]:
+def _write_pages(ctx: Context, out: Path, recovery: Path, learning: Path, grid: Path,
+                 key: str) -> list[Path]:
     worlds = run(ctx.con, "report_worlds")
     rejects = run(ctx.con, "report_rejects")
     trees = load_trees(ctx.dp)
-    rec, rec_why = read_json(recovery)
-    lrn, lrn_why = read_json(learning)
+    rec, rec_why = dataset_entry(*read_json(recovery), key, "viterbi", recovery)
+    lrn, lrn_why = dataset_entry(*read_json(learning), key, "planning_benefit", learning)
     grd, grd_why = read_json(grid)
     extra = {"recovery.html": "" if rec else " (not computed yet: make eval)",
              "benefit.html": "" if lrn else " (not computed yet: make learning)",
