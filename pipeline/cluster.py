@@ -25,7 +25,7 @@ import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from distributed import Client, Future, KilledWorker, LocalCluster, as_completed
 
@@ -36,13 +36,18 @@ from pipeline.manifest import Manifest
 from pipeline.paths import DataPaths
 from pipeline.run import STAGES, Settings
 
+if TYPE_CHECKING:
+    from pipeline.train import TrainResult
+
 LOCAL_WORKERS = 2
 RETRIES = 2  # reruns of a task that raised (e.g. a flaky shared file system), not of bad input
 CONNECT_TIMEOUT_S = 20
 # Packages whose versions change the bytes written (Parquet writer, numerics) or the results.
 OUTPUT_PACKAGES = ("sitcost", "pyarrow", "polars", "numpy", "numba", "scipy", "scikit-learn",
                    "mcap", "zstandard", "orjson", "duckdb")
-CODE_SUFFIXES = (".py", ".json", ".sql", ".yaml")
+# The modules a trace task or a tree fit runs (not the CLI, reports or the grid testbed).
+TASK_MODULES = ("run", "ingest", "trace", "tables", "manifest", "catalog", "viterbi",
+                "traversals", "pomdp", "world", "paths", "errors", "datasets", "train", "costs")
 
 
 def local_workers(scheduler: str) -> int | None:
@@ -106,13 +111,23 @@ def _versions(packages: tuple[str, ...]) -> dict[str, str]:
 
 
 def code_fingerprint() -> str:
-    """A hash of this installation's pipeline code, table schemas and SQL (what makes outputs)."""
+    """A hash of the sources of the modules the tasks run and of the schemas they write to
+    (the SQL runs in the client, not on the workers)."""
     h = hashlib.sha256()
-    for top in (Path(__file__).parent, paths.SCHEMAS, paths.SQL):
-        for f in sorted(p for p in top.rglob("*") if p.is_file() and p.suffix in CODE_SUFFIXES):
-            h.update(f"{f.relative_to(top.parent)}\0".encode())
-            h.update(f.read_bytes())
+    files = [Path(__file__).with_name(f"{m}.py") for m in TASK_MODULES]
+    files += sorted(paths.SCHEMAS.rglob("*.json"))
+    for f in files:
+        h.update(f"{f.name}\0".encode())
+        h.update(f.read_bytes())
     return h.hexdigest()[:16]
+
+
+# This process's fingerprint, taken when it imported the pipeline (a worker: on its first task).
+CODE = code_fingerprint()
+
+
+def _code() -> str:
+    return CODE
 
 
 def _missing(files: list[str]) -> list[str]:
@@ -122,11 +137,10 @@ def _missing(files: list[str]) -> list[str]:
 def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
     """Number of workers; ClusterError if one runs other code or package versions than this
     process, or cannot see the data root or the raw files."""
-    code = code_fingerprint()
-    for worker, theirs_code in client.run(code_fingerprint).items():
-        if theirs_code != code:
-            raise ClusterError(f"worker {worker}: pipeline code {theirs_code} differs from this "
-                               f"machine's {code}; install the same revision on every worker")
+    for worker, code in client.run(_code).items():
+        if code != CODE:
+            raise ClusterError(f"worker {worker}: pipeline code {code} differs from this "
+                               f"process's {CODE}; install the same revision on every worker")
     here = _versions(OUTPUT_PACKAGES)
     for worker, theirs in client.run(_versions, OUTPUT_PACKAGES).items():
         diff = [f"{p} {theirs[p]} (here {v})" for p, v in here.items() if theirs[p] != v]
@@ -204,11 +218,11 @@ def _kept(results: Iterator[tuple[str, list[Manifest], float]], into: dict[str, 
         yield r
 
 
-def train_on_cluster(dp: DataPaths, scheduler: str, **kwargs: Any) -> Any:
-    """train.train_all with joblib's Dask backend active: its per-arc fits run on the workers.
+def train_on_cluster(dp: DataPaths, scheduler: str, **kwargs: Any) -> TrainResult:
+    """train.train_all (same keyword arguments, same files) with joblib's Dask backend active,
+    so that the per-arc fits it maps with ``joblib.Parallel`` run on the cluster's workers.
 
-    The fits go to the workers as far as train.fit_all maps them with ``joblib.Parallel``
-    (see the report for that change); the files written are those of train_all.
+    A fit loop that does not go through joblib runs in this process, with the same result.
     """
     import joblib
 
