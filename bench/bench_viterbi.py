@@ -26,6 +26,7 @@ import polars as pl
 import scipy.sparse as sp
 
 from pipeline import paths
+from pipeline import simulate as sim
 from pipeline import viterbi as vt
 from pipeline.pomdp import FORWARD, LEFT, N_OBS, RIGHT, STOP, Model, compile_world
 from pipeline.world import World, load_world, parse_world
@@ -236,10 +237,10 @@ def end_to_end(model: Model, n_steps: int, rng: np.random.Generator) -> None:
     frames = []
     for k in range(n_steps):
         if k:
-            b = vt.bayes_filter_step(model, b, int(acts[k]), int(obs[k]))
-        st, p = vt.sparse_belief(b)
+            b = sim.updated_belief(sim.kinematics(model), model, b, int(acts[k]), int(obs[k]))
+        st, p = (np.asarray(x) for x in sim.sparse_belief(b))
         frames.append(pl.DataFrame({"step": np.full(st.size, k, dtype=np.int32),
-                                    "state": st, "prob": p}))
+                                    "state": st.astype(np.int32), "prob": p.astype(np.float32)}))
     beliefs = pl.concat(frames)
     steps = pl.DataFrame({"step": np.arange(n_steps, dtype=np.int32),
                           "action": acts.astype(np.int8), "observation": obs.astype(np.int8)})

@@ -449,28 +449,6 @@ def runs_to_all_states(runs: pl.DataFrame, what: str = "runs") -> list[np.ndarra
     return out
 
 
-def bayes_filter_step(model: Model, belief: np.ndarray, action: int, observation: int) -> np.ndarray:
-    """The Bayes filter posterior (S,) float64 after ``action`` then ``observation`` from ``belief``."""
-    predicted = model.trans[action].T @ np.asarray(belief, dtype=np.float64)
-    post = predicted * model.obs_lik[:, observation]
-    z = float(post.sum())
-    if not z > 0.0:
-        raise ValueError(f"observation {observation} after action {action} has probability 0")
-    out: np.ndarray = post / z
-    return out
-
-
-def sparse_belief(belief: np.ndarray, threshold: float = BELIEF_THRESHOLD
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """The logged form of a belief: states (int32) with prob > threshold, renormalised (float32)."""
-    b = np.asarray(belief, dtype=np.float64)
-    keep = np.flatnonzero(b > threshold)
-    if keep.size == 0:
-        keep = np.array([int(np.argmax(b))])  # never log an empty belief
-    p = b[keep] / b[keep].sum()
-    return keep.astype(np.int32), p.astype(np.float32)
-
-
 def _require(df: pl.DataFrame, cols: tuple[str, ...], origin: str) -> None:
     missing = [c for c in cols if c not in df.columns]
     if missing:
