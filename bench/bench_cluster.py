@@ -12,13 +12,13 @@ trace, and checks that every output file is byte-identical across the four runs.
 Scaling to hundreds of workers and object storage (what each task moves, where it will bind):
 
 - One task per trace. A task reads its raw MCAP once (~0.3 MB for a paper trace), reads back its
-  own steps/beliefs partitions between stages, and writes 7 Parquet partitions + 3 manifests
-  (~0.25 MB, printed below). Tasks never read each other's outputs; the only shared file is the
+  own steps/beliefs partitions between stages, and writes 6 Parquet partitions + 3 manifests
+  (~0.2 MB, printed below). Tasks never read each other's outputs; the only shared file is the
   world spec, written once per world hash with identical bytes. Only manifests (a few hundred
   bytes) travel through the scheduler, so the scheduler sees ~1 small message per trace-second.
 - Dask's scheduler costs about a millisecond per task; with tasks of ~1-2 s one scheduler keeps
   on the order of a thousand workers busy. It is not the bottleneck.
-- The bottleneck at hundreds of workers is the shared store: ~10 file creates, 10 renames and
+- The bottleneck at hundreds of workers is the shared store: ~9 file creates, 9 renames and
   ~20 stats per trace land on one metadata server (NFS/Lustre), and the client stats every raw
   file to build task keys. On object storage there is no rename: each partition must become one
   PUT (atomic per object) and the manifest, written last, stays the commit marker; the file key
