@@ -12,6 +12,9 @@ DATASET  ?= default
 DATA     ?= data/$(DATASET)
 # worker processes: taken from make's -jN (default 1)
 JOBS     ?= $(or $(patsubst -j%,%,$(filter -j%,$(MAKEFLAGS))),1)
+# a Dask cluster for the per-trace stages and the tree fits: local, local:N or tcp://host:8786
+SCHEDULER ?=
+ON       := $(if $(SCHEDULER),--scheduler $(SCHEDULER),--jobs $(JOBS))
 PY       := $(VENV)/bin/python
 SITCOST  := $(VENV)/bin/sitcost --data $(DATA)
 INSTALLED := $(VENV)/.installed
@@ -39,6 +42,7 @@ all: venv ## set up, simulate the default dataset and run the whole pipeline
 help: ## list the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
 	@echo "  variables: DATASET=$(DATASET) (default|paper|noisy) DATA=$(DATA) JOBS=$(JOBS) (from -jN)"
+	@echo "             SCHEDULER=$(SCHEDULER) (a Dask cluster: local, local:N or tcp://host:8786)"
 
 venv: $(INSTALLED) ## create the virtual environment and install the package
 
@@ -60,13 +64,13 @@ process: $(PROCESSED) ## ingest, Viterbi paths and traversal events for new or c
 # so only new or changed traces cost work, and an interrupted run resumes where it stopped.
 $(PROCESSED): $(INSTALLED) $(RAW_LIST) $(RAW_FILES)
 	@mkdir -p $(@D)
-	$(SITCOST) process --jobs $(JOBS)
+	$(SITCOST) process $(ON)
 	@touch $@
 
 train: $(TRAINED) ## fit the per-arc regression trees and export the cost lookup
 
 $(TRAINED): $(PROCESSED)
-	$(SITCOST) train
+	$(SITCOST) train $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 
 eval: process ## recovery accuracy against ground truth -> reports/recovery.json[DATASET]
 	$(SITCOST) eval --jobs $(JOBS) --out reports/recovery.json --key $(DATASET)

@@ -56,7 +56,12 @@ def cmd_process(args: argparse.Namespace) -> int:
 
     settings = _settings(args)
     assert isinstance(settings, Settings)
-    ran = process_traces(_dp(args), _raw_files(args), settings, jobs=args.jobs)
+    if args.scheduler:
+        from pipeline.cluster import process_traces_on_cluster
+
+        ran = process_traces_on_cluster(_dp(args), _raw_files(args), settings, args.scheduler)
+    else:
+        ran = process_traces(_dp(args), _raw_files(args), settings, jobs=args.jobs)
     rejected = sum(m.status == "rejected" for m in ran)
     print(f"{len(ran)} stage runs, {rejected} rejected (see the rejects table)", file=sys.stderr)
     return 0
@@ -113,8 +118,14 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from pipeline.train import train_all
 
-    result = train_all(_dp(args), min_events=args.min_events, one_se=args.one_se,
-                       half_life_days=args.half_life_days, seed=args.seed, folds=args.folds)
+    options = {"min_events": args.min_events, "one_se": args.one_se,
+               "half_life_days": args.half_life_days, "seed": args.seed, "folds": args.folds}
+    if args.scheduler:
+        from pipeline.cluster import train_on_cluster
+
+        result = train_on_cluster(_dp(args), args.scheduler, **options)
+    else:
+        result = train_all(_dp(args), **options)
     summary = {k: v for k, v in asdict(result).items() if k != "files"}
     summary["files"] = len(result.files)
     print(_dump(summary))
@@ -202,6 +213,11 @@ def cmd_learning(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scheduler_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scheduler", help="run on a Dask cluster: local, local:N or "
+                   "tcp://host:8786 (default: this machine)")
+
+
 def _situation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--when", required=True, help="local time, ISO 8601 (2024-03-06T12:15)")
     p.add_argument("--speed", type=float, default=35.0, help="commanded speed, cm/s (35)")
@@ -239,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("process", help="bring ingest, viterbi and traversals up to date")
     s.add_argument("files", nargs="*", help="MCAP files (default: every <data>/raw/*.mcap)")
     s.add_argument("--jobs", type=int, default=1, help="worker processes")
+    _scheduler_option(s)
     _stage_options(s)
     s.set_defaults(fn=cmd_process)
 
@@ -263,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="weight older events less, halving every D days (default: all equal)")
     s.add_argument("--seed", type=int, default=0, help="seed of the CV folds (0)")
     s.add_argument("--folds", type=int, default=10, help="cross-validation folds (10)")
+    _scheduler_option(s)
     s.set_defaults(fn=cmd_train)
 
     s = sub.add_parser("costs", help="learned weight of every arc in one situation")

@@ -7,6 +7,7 @@ rejected trace is not retried by the next ``make`` and the stages after it know 
 from __future__ import annotations
 
 import os
+import socket
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -36,7 +37,7 @@ class Manifest:
 def write_atomic(path: Path, data: bytes) -> None:
     """Write bytes to path through a temporary file in the same folder and a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.name}.{socket.gethostname()}.{os.getpid()}.tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)
 

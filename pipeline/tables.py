@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import socket
 from functools import cache
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def write_partition(table: str, table_dir: Path, trace: str, df: pl.DataFrame) -
     arrow = conform(table, df)
     out = partition_file(table_dir, trace)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{PART}.{os.getpid()}.tmp")
+    tmp = out.with_name(f".{PART}.{socket.gethostname()}.{os.getpid()}.tmp")
     pq.write_table(arrow, tmp, compression="zstd")
     os.replace(tmp, out)
     return out

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import os
+import socket
 import struct
 import zlib
 from collections.abc import Iterator
@@ -100,7 +101,7 @@ class TraceWriter:
         self.meta = meta
         self.world_text = world_text
         self.topics = topics
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self._tmp = self.path.with_name(f".{self.path.name}.{socket.gethostname()}.{os.getpid()}.tmp")
         self._stream: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import joblib
 import numpy as np
 import orjson
 import polars as pl
@@ -350,13 +351,18 @@ def tree_file(dp: DataPaths, arc: int) -> Path:
 
 def fit_all(training: pl.DataFrame, *, one_se: bool, seed: int, folds: int
             ) -> dict[int, FittedTree]:
-    """A fitted tree per arc of the training set (the output of sql/training_set.sql)."""
-    out: dict[int, FittedTree] = {}
-    for (arc,), g in training.group_by("arc", maintain_order=True):
-        out[int(arc)] = fit_arc_tree(g.select(FEATURES), g["weight"].to_numpy(),
+    """A fitted tree per arc of the training set (the output of sql/training_set.sql).
+
+    The per-arc fits go through joblib: in this process by default, on a Dask cluster's
+    workers under ``joblib.parallel_backend("dask")`` (pipeline.cluster.train_on_cluster).
+    """
+    groups = [(int(arc), g) for (arc,), g in training.group_by("arc", maintain_order=True)]
+    trees = joblib.Parallel()(
+        joblib.delayed(fit_arc_tree)(g.select(FEATURES), g["weight"].to_numpy(),
                                      g["sample_weight"].to_numpy(), seed=seed, one_se=one_se,
                                      folds=folds)
-    return out
+        for _, g in groups)
+    return {arc: t for (arc, _), t in zip(groups, trees, strict=True)}
 
 
 def train_all(dp: DataPaths, min_events: int = 25, one_se: bool = False,
