@@ -1,7 +1,8 @@
 """Ad hoc, read-only DuckDB SQL over a dataset's Parquet folders (``sitcost sql``).
 
 The connection is pipeline.db.connect's in-memory DuckDB with one view per table (traces, steps,
-beliefs, truth, viterbi, events, recoveries, rejects, costs). Two locks keep it read-only:
+beliefs, truth, viterbi, events, recoveries, rejects, costs), plus a table ``arcs`` of the
+dataset's world files (which corridor an arc is in). Two locks keep it read-only:
 
 - every statement is parsed by DuckDB first (``extract_statements``) and only queries run:
   SELECT (with DESCRIBE, SHOW, SUMMARIZE, FROM-first and VALUES, which parse as SELECT),
@@ -33,6 +34,7 @@ import pyarrow.parquet as pq
 from pipeline import db, paths
 from pipeline.errors import QueryRefused, SitcostError
 from pipeline.paths import DataPaths
+from pipeline.world import parse_world
 
 MAX_ROWS = 40
 ALLOWED = "SELECT, EXPLAIN <query>, DESCRIBE, SHOW, SUMMARIZE, PRAGMA table_info/show_tables"
@@ -61,13 +63,31 @@ def table_folders(dp: DataPaths) -> list[Path]:
     return [getattr(dp, t) for t in db.PARTITIONED] + [dp.models]
 
 
+def arcs_table(dp: DataPaths) -> pa.Table:
+    """The arcs of every world attached to the dataset's traces: world, arc, ends, type,
+    corridor, length (m); what events.arc means on the map."""
+    rows: list[dict[str, Any]] = []
+    for spec in sorted(dp.worlds.glob("*.yaml")) if dp.worlds.is_dir() else []:
+        w = parse_world(spec.read_text(), str(spec))
+        rows += [{"world": w.name, "world_hash": spec.stem, "arc": a.id, "from_node": a.u,
+                  "to_node": a.v, "type": a.type, "corridor": a.corridor, "length_m": a.length}
+                 for a in sorted(w.arcs.values(), key=lambda a: a.id)]
+    schema = pa.schema([("world", pa.string()), ("world_hash", pa.string()),
+                        ("arc", pa.int32()), ("from_node", pa.string()),
+                        ("to_node", pa.string()), ("type", pa.string()),
+                        ("corridor", pa.string()), ("length_m", pa.int32())])
+    return pa.Table.from_pylist(rows, schema=schema)
+
+
 def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
-    """db.connect's views over ``dp``, then external access off and the configuration locked.
+    """db.connect's views over ``dp`` and an ``arcs`` table of its worlds, then external access
+    off and the configuration locked.
 
     Paths are made absolute first so that allowed_directories matches what the views read.
     """
     root = DataPaths(dp.root.resolve())
     con = db.connect(root)
+    con.from_arrow(arcs_table(root)).create("arcs")
     dirs = [str(p) + os.sep for p in table_folders(root)]
     con.execute("set allowed_directories = $dirs", {"dirs": dirs})
     con.execute("set enable_external_access = false")
@@ -155,7 +175,7 @@ def _cell(v: Any) -> str:
     if v is None:
         return "NULL"
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f"{v + 0.0:.6g}"  # + 0.0 turns -0.0 into 0.0
     return str(v)
 
 
@@ -212,7 +232,8 @@ def export_sql(con: duckdb.DuckDBPyConnection, sql: str, file: Path, fmt: str) -
 
 # ------------------------------------------------------------------------------ the shell
 HELP = f"""Statements end with ';'. Read-only: {ALLOWED}.
-Views: traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs.
+Views: traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs; and arcs
+(world, arc, from_node, to_node, type, corridor, length_m) from the dataset's world files.
 .tables  list the views      .schema VIEW  its columns      .quit  leave"""
 
 
@@ -310,7 +331,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "sql", help="read-only DuckDB SQL over the dataset's tables (a shell without QUERY)",
         description="Run read-only SQL over views of every Parquet folder of the dataset at "
-        "--data (traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs). "
+        "--data (traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs) and "
+        "a table of the worlds' arcs (arcs). "
         "Without QUERY: an interactive shell reading statements from stdin. Statements that "
         "would write, or read outside the data folders, are refused.")
     p.add_argument("query", nargs="?", help="SQL to run (default: read statements from stdin)")

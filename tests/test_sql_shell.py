@@ -59,6 +59,20 @@ def test_views_cover_every_table_and_data_folders_are_readable(
     assert r.rows == [(steps,)]
 
 
+def test_arcs_table_maps_events_to_corridors(con: duckdb.DuckDBPyConnection) -> None:
+    (stmt,) = sql_shell.statements(con, """
+        select a.corridor, count(*) as traversals
+        from events as e
+        inner join arcs as a on e.arc = a.arc
+        inner join traces as t on e.trace = t.trace and a.world_hash = t.world_hash
+        where e.kind = 'traversal'
+        group by a.corridor order by a.corridor""")
+    got = dict(sql_shell.execute(con, stmt).rows)
+    (total,) = sql_shell.execute(con, sql_shell.statements(
+        con, "select count(*) from events where kind = 'traversal'")[0]).rows[0]
+    assert set(got) <= {"A", "B", "N", "P", "lobby"} and sum(got.values()) == total
+
+
 @pytest.mark.parametrize(("sql", "why"), [
     ("insert into events select * from events", "INSERT writes rows"),
     ("create table t as select 1", "CREATE creates an object"),
