@@ -204,7 +204,7 @@ def index_page(ctx: Context, worlds: pl.DataFrame, extra: dict[str, str]) -> str
         ("grid.html", "Grid testbed", "A* and SA* on the stochastic grid, per K"),
     ]
     items = "".join(f"<li>{link(h, t)}: {esc(d)}{extra.get(h, '')}</li>" for h, t, d in pages_)
-    body = (para(w.description) + table(["", ""], facts) + f"<ul>{items}</ul>"
+    body = (para(w.description) + table(["", "value"], facts) + f"<ul>{items}</ul>"
             + para(f"Data root: {ctx.dp.root}. Situations: "
                    + "; ".join(situation_label(s) for s in ctx.situations) + "."))
     return page("Situation-dependent arc costs: report", body)
