@@ -2,7 +2,8 @@
 -- $steps, $beliefs: globs of the Hive-partitioned steps and beliefs tables of a data root.
 -- map_sizes (name, height, width) is a table the caller registers: a grid belief state is the
 -- agent's cell row * width + col, and each step's window (rows of . and # joined by '/') is
--- centred on it. seen: observations of the cell; blocked: of those, how many saw it blocked.
+-- centred on it. seen: observations of the cell; blocked: of those, how many saw it blocked;
+-- traces: how many traces saw it.
 
 with steps as (
     select
@@ -23,6 +24,7 @@ poses as (
 
 observations as (
     select
+        s.trace,
         s.map,
         s.k,
         s.cells,
@@ -38,6 +40,7 @@ observations as (
 
 cells as (
     select
+        trace,
         map,
         k,
         height,
@@ -54,7 +57,8 @@ select
     row,
     col,
     count(*) as seen,
-    sum(is_blocked::integer) as blocked
+    sum(is_blocked::integer) as blocked,
+    count(distinct trace) as traces
 from cells
 where row between 0 and height - 1 and col between 0 and width - 1
 group by map, k, row, col

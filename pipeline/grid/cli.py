@@ -178,6 +178,36 @@ def cmd_episode(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_learn(args: argparse.Namespace) -> int:
+    from pipeline.grid.learned import learn_priors, learning_traces
+
+    maps = _maps(args)
+    root = Path(args.data_root)
+    raw = root / "raw"
+    learning_traces(maps, args.seeds, args.k, raw, args.planner, args.jobs)
+    every = {m.name: m for m in select_maps("all", Path(args.maps_file))} | {
+        m.name: m for m in maps
+    }
+    traces = sorted(raw.glob("grid-*.mcap"))
+    info = learn_priors(traces, list(every.values()), root, Path(args.out), args.jobs)
+    print(orjson.dumps(info).decode())
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from pipeline.grid.results import build_report
+
+    doc = build_report(
+        Path(args.test), Path(args.train), Path(args.procedural), Path(args.tuning),
+        Path(args.learned_info), Path(args.report), args.planners, args.headline,
+    )  # fmt: skip
+    write_json_atomic(Path(args.report), doc)
+    for row in doc.get("target_check", []):
+        print(orjson.dumps(row).decode())
+    print(f"report: {args.report}", file=sys.stderr)
+    return 0
+
+
 def _map_options(p: argparse.ArgumentParser, default: str) -> None:
     p.add_argument(
         "--maps",
@@ -227,6 +257,44 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
     _episode_options(p)
     p.set_defaults(fn=cmd_eval)
+
+    p = gsub.add_parser(
+        "learn",
+        help="learn per-cell blockage priors from recorded, ingested episodes",
+        description="Record learning episodes as MCAP traces (seeds >= 10000, disjoint from the "
+        "evaluation seeds), ingest them through the log pipeline, count per (map, K, cell) with "
+        "sql/grid_blockage.sql and write the priors the observant-learned planner reads.",
+    )
+    _map_options(p, "test")
+    p.add_argument("--seeds", type=parse_seeds, default=list(range(10_000, 10_003)),
+                   help="learning seeds (default: 10000:10002)")  # fmt: skip
+    p.add_argument("--k", type=parse_int_list, default=parse_int_list(DEFAULT_KS),
+                   help=f"obstacle counts (default: {DEFAULT_KS})")  # fmt: skip
+    p.add_argument("--planner", default="observant", help="planner of the learning episodes")
+    p.add_argument("--data-root", default=str(paths.REPO / "data" / "grid" / "learned" / "data"),
+                   help="data root of the learning traces (default: %(default)s)")  # fmt: skip
+    p.add_argument("--out", default=str(paths.REPO / "data" / "grid" / "learned" / "priors.parquet"),
+                   help="priors file (default: %(default)s)")  # fmt: skip
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    p.set_defaults(fn=cmd_learn)
+
+    p = gsub.add_parser(
+        "report",
+        help="write reports/grid.json: every planner, the study's policy, the three checks",
+    )
+    issue7 = paths.REPO / "data" / "grid" / "issue7"
+    p.add_argument("--test", default=str(issue7 / "test"), help="episodes on the test maps")
+    p.add_argument("--train", default=str(issue7 / "train"), help="episodes on training maps")
+    p.add_argument("--procedural", default=str(issue7 / "procedural"),
+                   help="episodes on procedural maps")  # fmt: skip
+    p.add_argument("--tuning", default=str(paths.REPO / "data" / "grid" / "tune"),
+                   help="folder of the parameter-search logs")  # fmt: skip
+    p.add_argument("--learned-info", default=str(paths.REPO / "data" / "grid" / "learned" /
+                   "info.json"), help="what the priors were learned from")  # fmt: skip
+    p.add_argument("--planners", type=parse_names, default=None, help="planners to report")
+    p.add_argument("--headline", default="observant", help="the planner checked against the study")
+    p.add_argument("--report", default=str(DEFAULT_REPORT), help="(default: %(default)s)")
+    p.set_defaults(fn=cmd_report)
 
     p = gsub.add_parser("summary", help="print the summary table of existing results")
     p.add_argument("--out", default=str(DEFAULT_OUT), help="folder of episode part files")

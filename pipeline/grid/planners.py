@@ -33,6 +33,10 @@ class Planner(ABC):
     name: str = ""
     expansions: int = 0
 
+    def situate(self, map_name: str, k: int) -> None:  # noqa: B027  (a hook, empty by default)
+        """The episode's situation features (map name, K), told before ``reset``; planners
+        that learned situation-dependent costs use them, the others ignore them."""
+
     @abstractmethod
     def reset(self, shape: tuple[int, int], goal: Cell) -> None:
         """Forget everything; a new episode on a map of ``shape`` (H, W) towards ``goal``."""

@@ -24,6 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline import paths
+from pipeline.grid import observant as _observant  # noqa: F401  (registers its planners)
 from pipeline.grid.astar import astar, search_buffers
 from pipeline.grid.env import HORIZON, RADIUS, GridEnv, Instance, Observation
 from pipeline.grid.maps import GridMap
@@ -90,6 +91,7 @@ def run_episode(
     """Play one episode; its row of ``EPISODE_SCHEMA``."""
     env = GridEnv(instance, horizon, radius)
     planner = make_planner(planner_name)
+    planner.situate(instance.map.name, instance.k)
     planner.reset(env.shape, env.goal)
     obs = env.reset()
     clock = time.perf_counter

@@ -1,0 +1,277 @@
+"""Costed search for the grid: A* over per-cell entry costs, and the costs from what was observed.
+
+Costs are fixed-point integers: ``SCALE`` units are one step. ``cost[r, c]`` is what entering
+cell (r, c) costs (at least ``SCALE``); a negative cost marks a wall. The heuristic is the
+Manhattan distance times ``SCALE``, admissible and consistent because no cell costs less than
+one step, so the search returns a cheapest path under its costs.
+
+Per-cell observation statistics (``CellStats``) are what the agent has seen in this episode:
+when a cell was last seen, its status then, how often it was seen and seen blocked, and whether
+it was ever seen free. ``cell_costs`` turns them (and an optional learned prior per cell) into
+the cost array; its rules are in its docstring.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.grid.astar import _pop, _push
+from pipeline.grid.env import DOWN, LEFT, RIGHT, UP, WAIT
+
+SCALE = 16  # cost units per step
+WALL = -1
+PRIOR_WALL = -1.0  # prior_p: earlier episodes never saw the cell free
+PRIOR_NONE = -2.0  # prior_p: nothing known of the cell
+
+
+@numba.njit(cache=True)
+def costed_astar(
+    cost: NDArray[np.int32],
+    start: int,
+    goal: int,
+    cap: int,
+    g: NDArray[np.int32],
+    parent: NDArray[np.int32],
+    seen: NDArray[np.int32],
+    closed: NDArray[np.int32],
+    heap_key: NDArray[np.int64],
+    heap_node: NDArray[np.int32],
+    stamp: NDArray[np.int32],
+    path: NDArray[np.int32],
+) -> tuple[int, int, bool, int, int]:
+    """A* from ``start`` to ``goal`` over entry costs ``cost`` (H, W) int32 (< 0 = wall).
+
+    Returns (action, expansions, found, path length, path cost). ``path[:length]`` receives the
+    flat cells from the first step to the target: the goal when found, else (cap reached or open
+    list empty) the expanded cell of least Manhattan distance to the goal (first expanded among
+    ties), as in the reference planners; WAIT and length 0 when that is the start. Ties in f go to
+    smaller h. The start cell's own cost is never paid.
+    """
+    h_, w = cost.shape
+    if start == goal:
+        return WAIT, 0, True, 0, 0
+    stamp[0] += 1
+    gen = stamp[0]
+    gr = goal // w
+    gc = goal % w
+    sr = start // w
+    sc = start % w
+    h0 = abs(sr - gr) + abs(sc - gc)
+    g[start] = 0
+    parent[start] = start
+    seen[start] = gen
+    size = _push(heap_key, heap_node, 0, (np.int64(h0 * SCALE) << 16) | h0, start)
+    expansions = 0
+    best = start
+    best_h = h0
+    found = False
+    while size > 0 and expansions < cap:
+        u, size = _pop(heap_key, heap_node, size)
+        if closed[u] == gen:
+            continue
+        closed[u] = gen
+        expansions += 1
+        if u == goal:
+            found = True
+            break
+        ur = u // w
+        uc = u % w
+        hu = abs(ur - gr) + abs(uc - gc)
+        if hu < best_h:
+            best_h = hu
+            best = u
+        for d in range(4):
+            if d == 0:
+                vr, vc = ur - 1, uc
+            elif d == 1:
+                vr, vc = ur + 1, uc
+            elif d == 2:
+                vr, vc = ur, uc - 1
+            else:
+                vr, vc = ur, uc + 1
+            if vr < 0 or vr >= h_ or vc < 0 or vc >= w:
+                continue
+            cv = cost[vr, vc]
+            if cv < 0:
+                continue
+            v = vr * w + vc
+            if closed[v] == gen:
+                continue
+            gv = g[u] + cv
+            if seen[v] == gen and g[v] <= gv:
+                continue
+            seen[v] = gen
+            g[v] = gv
+            parent[v] = u
+            hv = abs(vr - gr) + abs(vc - gc)
+            size = _push(heap_key, heap_node, size, (np.int64(gv + hv * SCALE) << 16) | hv, v)
+    target = goal if found else best
+    if target == start:
+        return WAIT, expansions, found, 0, 0
+    length = 0
+    n = target
+    while n != start:
+        length += 1
+        n = parent[n]
+    n = target
+    for i in range(length - 1, -1, -1):
+        path[i] = n
+        n = parent[n]
+    return step_action(start, path[0], w), expansions, found, length, g[target]
+
+
+@numba.njit(cache=True)
+def step_action(src: int, dst: int, width: int) -> int:
+    """The action moving from flat cell ``src`` to the 4-neighbour ``dst`` (WAIT if equal)."""
+    dr = dst // width - src // width
+    if dr == -1:
+        return UP
+    if dr == 1:
+        return DOWN
+    dc = dst % width - src % width
+    if dc == -1:
+        return LEFT
+    if dc == 1:
+        return RIGHT
+    return WAIT
+
+
+@dataclass
+class CellStats:
+    """What the agent has seen of every cell in this episode, arrays (H, W).
+
+    ``last_seen`` time of the last observation (-1: never), ``last_blocked`` its status then,
+    ``n_seen`` / ``n_blocked`` observations in total and blocked, ``seen_free`` ever seen free.
+    """
+
+    last_seen: NDArray[np.int32]
+    last_blocked: NDArray[np.uint8]
+    n_seen: NDArray[np.int32]
+    n_blocked: NDArray[np.int32]
+    seen_free: NDArray[np.uint8]
+
+
+def cell_stats(height: int, width: int) -> CellStats:
+    """Empty statistics of an H x W map (nothing seen)."""
+    return CellStats(
+        last_seen=np.full((height, width), -1, np.int32),
+        last_blocked=np.zeros((height, width), np.uint8),
+        n_seen=np.zeros((height, width), np.int32),
+        n_blocked=np.zeros((height, width), np.int32),
+        seen_free=np.zeros((height, width), np.uint8),
+    )
+
+
+@numba.njit(cache=True)
+def observe_window(
+    last_seen: NDArray[np.int32],
+    last_blocked: NDArray[np.uint8],
+    n_seen: NDArray[np.int32],
+    n_blocked: NDArray[np.int32],
+    seen_free: NDArray[np.uint8],
+    window: NDArray[np.bool_],
+    r: int,
+    c: int,
+    t: int,
+) -> None:
+    """Fold the window (centred on (r, c)) seen at time ``t`` into the statistics."""
+    h, w = last_seen.shape
+    rad = window.shape[0] // 2
+    for i in range(window.shape[0]):
+        mr = r - rad + i
+        if mr < 0 or mr >= h:
+            continue
+        for j in range(window.shape[1]):
+            mc = c - rad + j
+            if mc < 0 or mc >= w:
+                continue
+            last_seen[mr, mc] = t
+            n_seen[mr, mc] += 1
+            if window[i, j]:
+                last_blocked[mr, mc] = 1
+                n_blocked[mr, mc] += 1
+            else:
+                last_blocked[mr, mc] = 0
+                seen_free[mr, mc] = 1
+
+
+@numba.njit(cache=True)
+def cell_costs(
+    out: NDArray[np.int32],
+    last_seen: NDArray[np.int32],
+    last_blocked: NDArray[np.uint8],
+    n_seen: NDArray[np.int32],
+    n_blocked: NDArray[np.int32],
+    seen_free: NDArray[np.uint8],
+    prior_p: NDArray[np.float32],
+    prior_weight: float,
+    r: int,
+    c: int,
+    t: int,
+    risk: float,
+    wait: float,
+    unknown: float,
+    radius: int,
+    doubt: float,
+    doubt_n: int,
+    doubt_in_view: bool,
+) -> None:
+    """Entry costs (H, W) into ``out`` (units of 1/SCALE step) for an agent at (r, c) at time t.
+
+    ``prior_p`` (H, W) is what earlier episodes learned of each cell: ``PRIOR_WALL`` (never seen
+    free), ``PRIOR_NONE`` (no knowledge) or its blockage rate p0 in [0, 1] (a cell seen free).
+
+    - never seen in this episode: a wall if the prior says so; ``1 + unknown`` without prior;
+      ``1 + risk * p0`` for a cell the prior knows free;
+    - seen, never seen free: with a prior p0 >= 0 a stochastic cell (next rule, as blocked);
+      else a wall (as the reference planners have it), except that with ``doubt >= 0`` and no
+      prior wall it costs ``1 + doubt * (1 + n_seen / doubt_n)``: it may be a stochastic
+      obstacle not yet seen to go, the less likely the longer it was seen (in view too only
+      with ``doubt_in_view``);
+    - otherwise, with p = (n_blocked + prior_weight * p0) / (n_seen + prior_weight) the
+      blockage rate seen, pulled towards the prior:
+      - believed free (in view and free, or out of view): ``1 + risk * p``;
+      - blocked when last seen, ``age`` ticks ago at Manhattan distance d:
+        with ``wait < 0`` a wall while in view and free once out of view (SA*'s rule);
+        else ``1 + risk * p + max(wait - d - age, 0)``: a phase is expected to end about
+        ``wait`` ticks after it was seen, and the agent needs d ticks to get there.
+    ``risk = 0, wait < 0, unknown = 0, doubt < 0`` and no prior give SA*'s map (unit costs and
+    walls).
+    """
+    h, w = out.shape
+    one = float(SCALE)
+    for i in range(h):
+        for j in range(w):
+            p0 = prior_p[i, j]
+            ls = last_seen[i, j]
+            if ls < 0:
+                if p0 == PRIOR_WALL:
+                    out[i, j] = WALL
+                elif p0 == PRIOR_NONE:
+                    out[i, j] = np.int32(one * (1.0 + unknown))
+                else:
+                    out[i, j] = np.int32(one * (1.0 + risk * p0))
+                continue
+            if seen_free[i, j] == 0 and p0 < 0.0:
+                if doubt >= 0.0 and p0 == PRIOR_NONE and (ls < t or doubt_in_view):
+                    out[i, j] = np.int32(one * (1.0 + doubt * (1.0 + n_seen[i, j] / doubt_n)))
+                else:
+                    out[i, j] = WALL
+                continue
+            q = max(p0, 0.0)
+            p = (n_blocked[i, j] + prior_weight * q) / (n_seen[i, j] + prior_weight)
+            base = 1.0 + risk * p
+            if last_blocked[i, j] == 0:
+                out[i, j] = np.int32(one * base)
+                continue
+            age = t - ls
+            in_view = abs(i - r) <= radius and abs(j - c) <= radius and age == 0
+            if wait < 0.0:
+                out[i, j] = WALL if in_view else np.int32(one * base)
+                continue
+            d = abs(i - r) + abs(j - c)
+            out[i, j] = np.int32(one * (base + max(wait - d - age, 0.0)))

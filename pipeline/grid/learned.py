@@ -1,0 +1,275 @@
+"""Learned per-cell blockage priors for the grid planners: this project's method carried to the grid.
+
+Earlier episodes on a map are recorded as MCAP execution traces (``pipeline.grid.tracing``), go
+through the project's log pipeline (``pipeline.run.process_traces``: ingest into the steps and
+beliefs tables of a data root), and ``sql/grid_blockage.sql`` counts per (map, K, cell) how often
+the cell was seen and seen blocked. The situation is (map, K), as the trace's ``extra`` features
+carry them; the cost is per cell. ``priors_table`` turns the counts into one prior per cell:
+
+- ``PRIOR_WALL`` where the map's traces (all K together) saw the cell at least
+  ``WALL_MIN_SEEN`` times in at least ``WALL_MIN_TRACES`` traces and never free;
+- otherwise, for a cell seen free in some trace of the map, its blockage rate seen at this K
+  (at any K when not seen at this one);
+- ``PRIOR_NONE`` for cells never seen.
+
+The learning episodes use seeds from ``LEARNING_SEED0`` on, disjoint from the evaluation seeds.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Sequence
+from datetime import timedelta
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import duckdb
+import jsonschema
+import numpy as np
+import orjson
+import polars as pl
+import pyarrow as pa
+import pyarrow.parquet as pq
+from numpy.typing import NDArray
+
+from pipeline import paths
+from pipeline.errors import SchemaError, SitcostError
+from pipeline.grid.costed import PRIOR_NONE, PRIOR_WALL
+from pipeline.grid.env import Instance
+from pipeline.grid.maps import GridMap
+from pipeline.grid.protocol import run_episode
+from pipeline.grid.tracing import (
+    EPOCH,
+    GRID_START,
+    STEP_NS,
+    Messages,
+    TraceRecorder,
+    map_hash,
+    map_text,
+    trace_name,
+)
+from pipeline.paths import DataPaths
+from pipeline.run import Settings, process_traces
+from pipeline.trace import TOPICS, TraceMeta, TraceWriter, schema_text
+
+BLOCKAGE_SQL = paths.SQL / "grid_blockage.sql"
+PRIORS_FILE = paths.REPO / "data" / "grid" / "learned" / "priors.parquet"
+LEARNING_SEED0 = 10_000
+WALL_MIN_SEEN = 8
+WALL_MIN_TRACES = 2
+LEARNING_PLANNER = "observant"
+
+PRIORS_SCHEMA = pa.schema(
+    [("map", pa.string()), ("k", pa.int32()), ("row", pa.int32()), ("col", pa.int32()),
+     ("prior", pa.float32())]
+)  # fmt: skip
+
+
+@cache
+def _validator(topic: str) -> jsonschema.protocols.Validator:
+    schema = orjson.loads(schema_text(TOPICS[topic]))
+    cls = jsonschema.validators.validator_for(schema)
+    return cls(schema)
+
+
+def message_faults(messages: Messages) -> list[str]:
+    """Why the declared schemas reject these messages (one line each); validators built once."""
+    faults = []
+    for topic, msg in messages:
+        err = jsonschema.exceptions.best_match(_validator(topic).iter_errors(msg))
+        if err is not None:
+            where = "/".join(str(p) for p in err.absolute_path) or "(message)"
+            faults.append(f"schemas/mcap/{TOPICS[topic]}.json rejects {topic} at {where}: "
+                          f"{err.message}")  # fmt: skip
+    return faults
+
+
+def record_trace(instance: Instance, planner: str, raw_dir: Path) -> Path:
+    """Play one episode and write it as ``<raw_dir>/<trace_name>.mcap`` (atomic), every message
+    validated against its schema first; the same file as ``tracing.record_episode``."""
+    recorder = TraceRecorder(instance)
+    row = run_episode(instance, planner, observer=recorder)
+    path = raw_dir / f"{trace_name(instance, planner)}.mcap"
+    for _, msgs in recorder.messages:
+        faults = message_faults(msgs)
+        if faults:
+            raise SchemaError(f"{path}: grid trace not written: " + "; ".join(faults))
+    start_ns = ((GRID_START - EPOCH) // timedelta(microseconds=1)) * 1000
+    meta = TraceMeta(
+        trace=path.stem, kind="grid", world=instance.map.name, world_hash=map_hash(instance.map),
+        model_hash=planner, seed=instance.seed, start_ns=start_ns, noise={},
+        extra={"K": str(instance.k), "planner": planner, "success": str(row["success"]).lower(),
+               "n_steps": str(row["steps"]), "horizon": str(recorder.horizon)},
+    )  # fmt: skip
+    with TraceWriter(path, meta, map_text(instance.map)) as w:
+        for step, msgs in recorder.messages:
+            for topic, msg in msgs:
+                w.message(topic, start_ns + step * STEP_NS, msg)
+    return path
+
+
+_MAPS: dict[str, GridMap] = {}
+
+
+def _init(maps: dict[str, GridMap]) -> None:
+    _MAPS.update(maps)
+
+
+def _record(args: tuple[str, int, int, str, Path]) -> Path:
+    name, seed, k, planner, raw_dir = args
+    return record_trace(Instance(_MAPS[name], seed, k), planner, raw_dir)
+
+
+def learning_traces(
+    maps: Sequence[GridMap],
+    seeds: Sequence[int],
+    ks: Sequence[int],
+    raw_dir: Path,
+    planner: str = LEARNING_PLANNER,
+    jobs: int = 1,
+) -> list[Path]:
+    """The traces of maps x seeds x ks under ``raw_dir``, recording those not there yet."""
+    if min(seeds) < LEARNING_SEED0:
+        raise SitcostError(f"learning seeds must be >= {LEARNING_SEED0} (disjoint from evaluation)")
+    raw_dir.mkdir(parents=True, exist_ok=True)
+    todo: list[tuple[str, int, int, str, Path]] = []
+    have: list[Path] = []
+    for m in maps:
+        for k in ks:
+            for s in seeds:
+                path = raw_dir / f"{trace_name(Instance(m, s, k), planner)}.mcap"
+                if path.exists():
+                    have.append(path)
+                else:
+                    todo.append((m.name, s, k, planner, raw_dir))
+    by_name = {m.name: m for m in maps}
+    if jobs <= 1:
+        _init(by_name)
+        made = [_record(t) for t in todo]
+    else:
+        with mp.get_context("spawn").Pool(jobs, _init, (by_name,)) as pool:
+            made = pool.map(_record, todo, chunksize=4)
+    return sorted([*have, *made])
+
+
+def blockage_counts(dp: DataPaths, maps: Sequence[GridMap]) -> pl.DataFrame:
+    """``sql/grid_blockage.sql`` over the steps and beliefs of data root ``dp``."""
+    sizes = pa.table({
+        "name": [m.name for m in maps],
+        "height": [m.shape[0] for m in maps],
+        "width": [m.shape[1] for m in maps],
+    })  # fmt: skip
+    con = duckdb.connect()
+    try:
+        con.register("map_sizes", sizes)
+        rel = con.sql(
+            BLOCKAGE_SQL.read_text(encoding="utf-8"),
+            params={"steps": str(dp.steps / "*" / "*.parquet"),
+                    "beliefs": str(dp.beliefs / "*" / "*.parquet")},
+        )  # fmt: skip
+        counts: pl.DataFrame = rel.pl()
+        return counts
+    finally:
+        con.close()
+
+
+def priors_table(counts: pl.DataFrame, wall_min_seen: int = WALL_MIN_SEEN) -> pl.DataFrame:
+    """One prior per (map, k, row, col) from the counts (rules in the module docstring), for
+    every K the counts have."""
+    cell = ["map", "row", "col"]
+    pooled = counts.group_by(cell).agg(
+        pl.col("seen").sum().alias("all_seen"),
+        pl.col("blocked").sum().alias("all_blocked"),
+        pl.col("traces").sum().alias("all_traces"),
+    )
+    ks = counts.select(pl.col("k").unique().sort())
+    grid = pooled.join(ks, how="cross").join(counts, on=[*cell, "k"], how="left")
+    never_free = pl.col("all_blocked") == pl.col("all_seen")
+    wall = (
+        (pl.col("all_seen") >= wall_min_seen)
+        & (pl.col("all_traces") >= WALL_MIN_TRACES)
+        & never_free
+    )
+    rate_here = pl.col("blocked") / pl.col("seen")
+    rate_all = pl.col("all_blocked") / pl.col("all_seen")
+    prior = (
+        pl.when(wall).then(PRIOR_WALL)
+        .when(never_free).then(PRIOR_NONE)
+        .when(pl.col("seen") > 0).then(rate_here)
+        .otherwise(rate_all)
+    )  # fmt: skip
+    return (
+        grid.select("map", "k", "row", "col", prior.cast(pl.Float32).alias("prior"))
+        .with_columns(pl.col(["k", "row", "col"]).cast(pl.Int32))
+        .sort("map", "k", "row", "col")
+    )
+
+
+def write_priors(table: pl.DataFrame, path: Path = PRIORS_FILE) -> Path:
+    """Write the priors table as zstd Parquet, atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    pq.write_table(table.to_arrow().cast(PRIORS_SCHEMA), tmp, compression="zstd")
+    os.replace(tmp, path)
+    return path
+
+
+def learn_priors(
+    traces: Sequence[Path],
+    maps: Sequence[GridMap],
+    data_root: Path,
+    out: Path = PRIORS_FILE,
+    jobs: int = 1,
+) -> dict[str, Any]:
+    """Ingest the learning ``traces`` (under ``data_root``'s raw folder) through the log
+    pipeline, count per cell and write the priors of ``maps`` to ``out``.
+
+    Returns what was learned from: trace count and prior cells per kind.
+    """
+    dp = DataPaths(data_root)
+    process_traces(dp, traces, Settings(), jobs=jobs, progress=False)
+    table = priors_table(blockage_counts(dp, maps))
+    write_priors(table, out)
+    prior = table["prior"]
+    return {
+        "traces": len(traces),
+        "data_root": str(data_root),
+        "priors_file": str(out),
+        "cells_wall": int((prior == PRIOR_WALL).sum()),
+        "cells_rate": int((prior >= 0).sum()),
+        "cells_none": int((prior == PRIOR_NONE).sum()),
+    }
+
+
+@cache
+def _priors(path: Path) -> dict[tuple[str, int], tuple[NDArray[np.int32], NDArray[np.int32],
+                                                      NDArray[np.float32]]]:  # fmt: skip
+    if not path.exists():
+        raise SitcostError(f"{path}: no learned priors; run `sitcost grid learn` first")
+    t = pl.read_parquet(path)
+    out = {}
+    for (name, k), part in t.group_by(["map", "k"], maintain_order=True):
+        out[(str(name), int(k))] = (
+            part["row"].to_numpy(),
+            part["col"].to_numpy(),
+            part["prior"].to_numpy(),
+        )
+    return out
+
+
+def prior_array(
+    map_name: str, k: int, shape: tuple[int, int], path: Path = PRIORS_FILE
+) -> NDArray[np.float32]:
+    """The learned prior (H, W) of (map, K), ``PRIOR_NONE`` where nothing was learned; the
+    nearest learned K of the map when this K was not learned."""
+    table = _priors(path)
+    learned = [kk for (n, kk) in table if n == map_name]
+    arr = np.full(shape, PRIOR_NONE, np.float32)
+    if not learned:
+        return arr
+    nearest = min(learned, key=lambda kk: (abs(kk - k), kk))
+    rows, cols, prior = table[(map_name, nearest)]
+    arr[rows, cols] = prior
+    return arr
