@@ -317,12 +317,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jobs", type=int, default=1, help="worker processes")
     s.set_defaults(fn=cmd_learning)
 
-    try:
-        from pipeline.grid.cli import register
-    except ImportError:
-        pass
-    else:
-        register(sub)
+    from pipeline.grid.cli import register as register_grid
+    from pipeline.report import register as register_report
+    from pipeline.sql_shell import register as register_sql
+
+    register_report(sub)
+    register_sql(sub)
+    register_grid(sub)
     return p
 
 
