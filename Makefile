@@ -79,8 +79,9 @@ eval: process ## recovery accuracy against ground truth -> reports/recovery.json
 learning: train ## what learned costs are worth (findings, held-out, planning) -> reports/learning.json[DATASET]
 	$(SITCOST) learning --jobs $(JOBS) --out reports/learning.json --key $(DATASET)
 
-report: train ## self-contained HTML report of the dataset -> reports/index.html
-	$(SITCOST) report --out reports --key $(DATASET)
+report: train ## self-contained HTML report -> reports/index.html (other datasets: reports/<DATASET>/)
+	$(SITCOST) report --out reports$(if $(filter default,$(DATASET)),,/$(DATASET)) --key $(DATASET) \
+		--recovery reports/recovery.json --learning reports/learning.json --grid reports/grid.json
 
 loop: train ## ROUNDS rounds of plan -> execute -> log -> learn with PER_ROUND new runs each
 	$(SITCOST) loop --recipe $(DATASET) --rounds $(ROUNDS) --per-round $(PER_ROUND) --jobs $(JOBS)
