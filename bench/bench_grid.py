@@ -1,9 +1,12 @@
-"""Benchmark: agent decisions per second of SA* and A* on the 64 x 64 test maps at K = 100.
+"""Benchmark: agent decisions per second of SA*, A* and the observant planners on the 64 x 64 test
+maps at K = 100.
 
 Prints, for each planner, decisions per second with the environment's time excluded (planner
 only) and included (planner + env.step), A* expansions per second and per decision, and the
 ratio against a pure-Python SA* (heapq, dicts, the same rules) measured in the same run on a
-subset of the same episodes. Runs on one core (no worker processes).
+subset of the same episodes; the observant planners (issue 7) against compiled SA* on the same
+episodes, with the issue's target of 1,000 decisions per second on one core. Runs on one core (no
+worker processes).
 
     .venv/bin/python bench/bench_grid.py [--seeds 20] [--k 100] [--baseline-episodes 15]
 """
@@ -23,6 +26,7 @@ from pipeline.grid.maps import TEST_MAPS, load_scaled_maps
 from pipeline.grid.planners import Planner, register_planner
 from pipeline.grid.protocol import run_episode, warm_up
 
+OBSERVANT = ["observant", "obs-doubt", "obs-explore", "obs-wait", "obs-risk", "obs-hyst"]
 MOVES = ((UP, -1, 0), (DOWN, 1, 0), (LEFT, 0, -1), (RIGHT, 0, 1))
 
 
@@ -145,15 +149,16 @@ def main() -> None:
     instances = [Instance(m, s, args.k) for m in square for s in range(args.seeds)]
     print(f"machine: {os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}")
     print(f"episodes: {len(square)} 64x64 test maps x {args.seeds} seeds at K = {args.k}, one core")
-    warm_up(["astar", "sastar"])
+    names = ["sastar", "astar", *OBSERVANT]
+    warm_up(names)
     results = {}
-    for name in ["sastar", "astar"]:
+    for name in names:
         t0 = time.perf_counter()
         r = measure(instances, name)
         wall = time.perf_counter() - t0
         results[name] = r
         print(
-            f"{name:>7}: {r['decisions']:>7} decisions, success {r['success']:.3f}, "
+            f"{name:>17}: {r['decisions']:>7} decisions, success {r['success']:.3f}, "
             f"{r['dec_per_s']:>9,.0f} decisions/s (env excluded), "
             f"{r['dec_per_s_total']:>9,.0f} decisions/s (env included), "
             f"{r['exp_per_dec']:.1f} expansions/decision, {r['exp_per_s']:>12,.0f} expansions/s, "
@@ -172,6 +177,14 @@ def main() -> None:
     target = 5000
     verdict = "meets" if results["sastar"]["dec_per_s"] >= target else "MISSES"
     print(f"target: SA* >= {target} decisions/s (env excluded): {verdict}")
+    for name in OBSERVANT:
+        r = results[name]
+        verdict = "meets" if r["dec_per_s"] >= 1000 else "MISSES"
+        print(
+            f"target: {name} >= 1000 decisions/s on one core (env excluded): {verdict} "
+            f"({r['dec_per_s']:,.0f}; {r['dec_per_s'] / results['sastar']['dec_per_s']:.2f}x "
+            f"SA*, {r['dec_per_s_total']:,.0f} with env)"
+        )
 
 
 if __name__ == "__main__":

@@ -91,7 +91,7 @@ def tuning_rounds(folder: Path) -> list[dict[str, Any]]:
             if not line.startswith("{"):
                 continue
             cfg_text, rest = line.split("}  success ", 1)
-            success, _, steps, _, *per_k = rest.replace("steps ", "").replace("per K ", "").split()
+            success, steps, *per_k = rest.replace("steps ", "").replace("per K ", "").split()
             configs.append({"config": ast.literal_eval(cfg_text + "}"),
                             "success": float(success), "mean_steps": float(steps),
                             "success_per_k": [float(v) for v in per_k]})  # fmt: skip

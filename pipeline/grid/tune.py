@@ -23,8 +23,9 @@ from pipeline.errors import GridMapError
 from pipeline.grid.env import GridEnv, Instance
 from pipeline.grid.maps import SCALED_MAPS, TEST_MAPS, GridMap, load_scaled_maps
 from pipeline.grid.observant import ObservantPlanner
+from pipeline.grid.planners import PLANNERS
 
-Config = dict[str, float]
+Config = dict[str, Any]  # parameter -> value; 'planner': the base planner (default sastar-costed)
 
 
 def training_maps(path: Path = SCALED_MAPS) -> list[GridMap]:
@@ -66,7 +67,11 @@ def _init(maps: dict[str, GridMap]) -> None:
 
 def _job(args: tuple[Config, str, int, int]) -> tuple[bool, int]:
     config, name, seed, k = args
-    return play(Instance(_MAPS[name], seed, k), configured(config))
+    extra = dict(config)
+    base = PLANNERS[str(extra.pop("planner", "sastar-costed"))]
+    if not (isinstance(base, type) and issubclass(base, ObservantPlanner)):
+        raise ValueError(f"{base}: only observant planners take parameters")
+    return play(Instance(_MAPS[name], seed, k), configured(extra, base))
 
 
 def evaluate(
@@ -113,7 +118,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--k", default="50,100,150")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--grid", required=True, help="python dict of axes, e.g. \"{'risk': [0, 8]}\"")
-    ap.add_argument("--base", default="{}", help="fixed parameters, a python dict")
+    ap.add_argument(
+        "--base",
+        default="{}",
+        help="fixed parameters, a python dict; 'planner' "
+        "names the registered base planner (default sastar-costed: SA*'s rules)",
+    )
     args = ap.parse_args(argv)
     # every 5th training map, so the subset spreads over the three map families
     maps = training_maps()[:: max(1, 113 // args.maps)][: args.maps]
