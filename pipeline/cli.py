@@ -206,7 +206,9 @@ def cmd_loop(args: argparse.Namespace) -> int:
 def cmd_learning(args: argparse.Namespace) -> int:
     from pipeline.learning import learning_report
 
-    report = learning_report(_dp(args), tasks=args.tasks, jobs=args.jobs, seed=args.seed)
+    curve = tuple(int(n) for n in args.curve.split(",")) if args.curve else ()
+    report = learning_report(_dp(args), tasks=args.tasks, curve=curve, jobs=args.jobs,
+                             seed=args.seed, repeats=args.repeats)
     if args.out:
         _merge_into(Path(args.out), args.key or Path(args.data).name, report)
     print(_dump(report))
@@ -313,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(e.g. reports/learning.json)")
     s.add_argument("--key", help="the dataset's key in that report (default: the data folder)")
     s.add_argument("--tasks", type=int, default=200, help="planning-benefit tasks (200)")
+    s.add_argument("--repeats", type=int, default=3, help="runs of each task, other seeds (3)")
+    s.add_argument("--curve", default="10,25,50,75,100,150",
+                   help="training-trace counts of the learning curve, besides all of them")
     s.add_argument("--seed", type=int, default=0, help="seed of splits and tasks (0)")
     s.add_argument("--jobs", type=int, default=1, help="worker processes")
     s.set_defaults(fn=cmd_learning)
