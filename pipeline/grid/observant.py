@@ -4,17 +4,26 @@ All replan every step with the costed A* of ``pipeline.grid.costed`` on costs bu
 per-cell statistics of what the agent has seen (``cell_costs``). Each idea is switched on by a
 parameter, so that each enters the comparison as its own named planner (an ablation):
 
+- ``doubt``: a cell seen blocked but never seen free is not a wall but costs
+  ``1 + doubt * (1 + times seen / doubt_n)``: it may be a stochastic obstacle that was there
+  whenever the agent looked, and the longer it has been seen blocked the likelier it is static.
+  SA* instead keeps it as a wall forever, and waits for good at the cell nearest the goal when
+  such cells cut it off (the greedy rule at a local minimum). ``doubt_always`` False doubts only
+  when no path is found (a fallback to exploring); ``doubt_in_view`` doubts cells in view too;
+- ``wait``: a cell seen free and now blocked is a cost, not a wall: the expected wait
+  ``max(wait - distance - age, 0)``, so the agent heads on and waits at a passage that is likely
+  to clear instead of turning away (a failed move costs what a wait does);
 - ``risk``: cells seen to change cost ``1 + risk * p`` (p: their blockage rate seen) instead of
   SA*'s "free once out of view";
-- ``wait``: a cell seen blocked that was seen free before is a cost, not a wall: the expected
-  wait ``max(wait - distance - age, 0)``, so the agent waits at a passage that is likely to clear
-  instead of turning away (a failed move costs what a wait does);
 - ``unknown``: never-seen cells cost ``1 + unknown``, so known corridors are preferred;
 - ``hysteresis``: the previous plan is kept while it is valid and costs at most
-  ``(1 + hysteresis)`` times the new best plus one step, against oscillating between two routes.
+  ``(1 + hysteresis)`` times the new best plus one step, against oscillating between two routes;
+- learned priors (``observant-learned``): per-cell walls and blockage rates from earlier
+  episodes' traces, through the log pipeline (``pipeline.grid.learned``).
 
-The parameter values are chosen on the training maps only (``pipeline.grid.tune``); the chosen
-values are the class attributes below and are written into ``reports/grid.json``.
+The parameter values were chosen on training maps only (``pipeline.grid.tune``, logs in
+``data/grid/tune``); they are the class attributes below and are written into
+``reports/grid.json`` with the search rounds.
 """
 
 from __future__ import annotations
@@ -221,15 +230,13 @@ class CombinedPlanner(ObservantPlanner):
 class LearnedPlanner(CombinedPlanner):
     """``observant`` with per-cell priors learned from earlier episodes' ingested traces on the
     same map and K (``pipeline.grid.learned``): cells the traces never saw free are walls from
-    the start, cells they saw free start at their learned blockage rate."""
+    the start, cells they saw free are known static-free (seen blocked, they count as stochastic,
+    not as doubted walls). With ``risk`` 0 the learned blockage rates do not enter the costs."""
 
-    risk = 2.0
-    prior_weight = 4.0
     description = (
-        "observant + per-cell priors (walls, blockage rates) learned by sql/grid_blockage.sql "
-        "from earlier episodes on the same map and K, ingested through the log pipeline"
+        "observant + per-cell priors learned by sql/grid_blockage.sql from earlier episodes on "
+        "the same map and K, ingested through the log pipeline: learned walls, known-free cells"
     )
-
     priors_file: ClassVar[Path | None] = None  # None: pipeline.grid.learned.PRIORS_FILE
 
     def situate(self, map_name: str, k: int) -> None:
@@ -240,3 +247,15 @@ class LearnedPlanner(CombinedPlanner):
 
         name, k = getattr(self, "situation", ("", 0))
         return prior_array(name, k, shape, self.priors_file or PRIORS_FILE)
+
+
+@register_planner("observant-learned-risk")
+class LearnedRiskPlanner(LearnedPlanner):
+    """``observant-learned`` whose cells also cost their learned blockage rate."""
+
+    risk = 2.0
+    prior_weight = 4.0
+    description = (
+        "observant-learned + cells cost 1 + risk x blockage rate, the rate seen in this episode "
+        "pulled towards the learned one (prior_weight sightings' worth)"
+    )

@@ -152,8 +152,12 @@ PARAMETER_CHOICE_NOTE = (
     "Chosen on training maps only, never on the test maps: a coordinate-wise grid search "
     "(pipeline.grid.tune) on 20 of the 113 training maps (every 5th of the scaled maps not in "
     "TEST_MAPS), seeds 1000..1009, K in {50, 100, 150} (rounds t1, t2) and {0, 50, 100, 150} "
-    "(rounds t3..t7); the score is the success rate, then the mean episode length. Values "
-    "within noise of the best (about +-0.015 at 800 episodes) were settled towards fewer ideas."
+    "(rounds t3..t8; t8 for the learned planner, with priors learned on those 20 maps from seeds "
+    "10000..10002); the score is the success rate, then the mean episode length. Values within "
+    "noise of the best (about +-0.015 at 800 episodes) were settled towards fewer ideas. "
+    "Single-idea planners take the value chosen for the combination where it was searched "
+    "(doubt 6, doubt_n 8, wait 5); obs-risk (2) and obs-hyst (0.1) take the values that did "
+    "best in rounds t4/t5 and t7 (neither helped the combination)."
 )
 
 
