@@ -21,6 +21,7 @@ INSTALLED := $(VENV)/.installed
 RAW_DONE := $(DATA)/raw/.complete
 PROCESSED := $(DATA)/.stamps/processed
 TRAINED := $(DATA)/models/costs.parquet
+REPORT := reports$(if $(filter default,$(DATASET)),,/$(DATASET))/index.html
 ROUNDS ?= 3
 PER_ROUND ?= 20
 RAW_FILES = $(wildcard $(DATA)/raw/*.mcap)
@@ -79,8 +80,10 @@ eval: process ## recovery accuracy against ground truth -> reports/recovery.json
 learning: train ## what learned costs are worth (findings, held-out, planning) -> reports/learning.json[DATASET]
 	$(SITCOST) learning --jobs $(JOBS) --out reports/learning.json --key $(DATASET)
 
-report: train ## self-contained HTML report -> reports/index.html (other datasets: reports/<DATASET>/)
-	$(SITCOST) report --out reports$(if $(filter default,$(DATASET)),,/$(DATASET)) --key $(DATASET) \
+report: $(REPORT) ## self-contained HTML report -> reports/index.html (other datasets: reports/<DATASET>/)
+
+$(REPORT): $(TRAINED) $(wildcard reports/recovery.json reports/learning.json reports/grid.json)
+	$(SITCOST) report --out $(@D) --key $(DATASET) \
 		--recovery reports/recovery.json --learning reports/learning.json --grid reports/grid.json
 
 loop: train ## ROUNDS rounds of plan -> execute -> log -> learn with PER_ROUND new runs each
