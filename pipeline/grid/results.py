@@ -142,7 +142,12 @@ def grid_report(
         **sections,
     }
     if "test" in sections:
-        doc["target_check"] = target_check(sections["test"], headline)
+        test = sections["test"]
+        doc["target_check"] = target_check(test, headline)
+        # the flat form the report page draws (one row per planner and K, the study's included)
+        doc["maps"] = test["maps"]
+        doc["seeds"] = [test["seeds"]["first"], test["seeds"]["last"], test["seeds"]["count"]]
+        doc["summary"] = [*test["rows"], *({"planner": STUDY["name"], **r} for r in STUDY_ROWS)]
     if reference is not None:
         doc["reference_200_seeds"] = reference
     return doc

@@ -43,6 +43,8 @@ def test_report_has_every_planner_the_study_row_and_shares_against_sastar(tmp_pa
     check = doc["target_check"]
     assert [c["k"] for c in check] == [0, 25] and check[0]["study_success_rate"] == 0.93
     assert doc["parameter_choice"]["rounds"][0]["configs"][0]["success_per_k"] == [1.0, 0.0]
+    flat = {(r["planner"], r["k"]) for r in doc["summary"]}  # what the report page draws
+    assert ("study-policy", 200) in flat and ("observant", 25) in flat
 
 
 @pytest.mark.skipif(not SCALED_MAPS.exists(), reason="needs the shared scaled maps")
