@@ -32,14 +32,14 @@ _ := $(shell mkdir -p $(DATA)/.stamps && find $(DATA)/raw -maxdepth 1 -name '*.m
 	-printf '%f %s %T@\n' 2>/dev/null | sort > $(RAW_LIST).new; \
 	cmp -s $(RAW_LIST).new $(RAW_LIST) && rm -f $(RAW_LIST).new || mv -f $(RAW_LIST).new $(RAW_LIST))
 
-.PHONY: all help venv data process train eval learning report loop test lint typecheck check bench \
+.PHONY: all help venv data process train eval learning eval-report report loop test lint typecheck check bench \
 	paper noisy grid-eval clean distclean
 
 all: venv ## set up, simulate the default dataset and run the whole pipeline
 	@$(MAKE) --no-print-directory data
 	@$(MAKE) --no-print-directory process
 	@$(MAKE) --no-print-directory train
-	@$(MAKE) --no-print-directory report
+	@$(MAKE) --no-print-directory eval-report
 
 help: ## list the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -79,6 +79,15 @@ eval: process ## recovery accuracy against ground truth -> reports/recovery.json
 
 learning: train ## what learned costs are worth (findings, held-out, planning) -> reports/learning.json[DATASET]
 	$(SITCOST) learning --jobs $(JOBS) --out reports/learning.json --key $(DATASET)
+
+# the measurements the report shows, once per trained lookup; then the report
+EVALUATED := $(DATA)/.stamps/evaluated
+eval-report: $(EVALUATED)
+	@$(MAKE) --no-print-directory report
+
+$(EVALUATED): $(TRAINED)
+	@$(MAKE) --no-print-directory eval learning
+	@touch $@
 
 report: $(REPORT) ## self-contained HTML report -> reports/index.html (other datasets: reports/<DATASET>/)
 
