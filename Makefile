@@ -64,7 +64,9 @@ process: $(PROCESSED) ## ingest, Viterbi paths and traversal events for new or c
 
 # Runs when a raw file is new or changed; each stage of each trace then checks its own manifest,
 # so only new or changed traces cost work, and an interrupted run resumes where it stopped.
-$(PROCESSED): $(INSTALLED) $(RAW_LIST) $(RAW_FILES)
+# a dataset with a recipe is simulated first (real logs have none: their raw/ is all there is)
+RECIPE := $(wildcard datasets/recipes/$(DATASET).yaml)
+$(PROCESSED): $(INSTALLED) $(RAW_LIST) $(RAW_FILES) $(if $(RECIPE),$(RAW_DONE))
 	@mkdir -p $(@D)
 	$(SITCOST) process $(ON)
 	@touch $@
