@@ -2,7 +2,8 @@
 
 True traversals come from the true state sequence through the same arc mapping; a recovered
 traversal matches a true one on the same arc whose time interval overlaps it (one-to-one, the
-largest overlap first). Naive recovery takes the most likely state of each step's belief.
+largest overlap first). Naive recovery takes the most likely state of each step's belief; the majority variant keeps
+the events that at least half of the Viterbi paths able to see them agree on.
 """
 
 from __future__ import annotations
@@ -31,7 +32,10 @@ from pipeline.traversals import (
 )
 from pipeline.workers import parallel_map
 
-METHODS = ("viterbi", "naive")
+# viterbi: every event (the paper keeps every path's hypothesis); viterbi_majority: events found
+# by at least half the paths that could have (support_share >= MAJORITY); naive: per-step argmax.
+METHODS = ("viterbi", "viterbi_majority", "naive")
+MAJORITY = 0.5
 
 
 def naive_states(beliefs: pl.DataFrame, n_steps: int) -> np.ndarray:
@@ -98,8 +102,10 @@ def trace_recovery(dp: DataPaths, trace: str, blame: Blame = Blame.CONNECTION
     truth_states = tables.read_partition("truth", dp.truth, trace)["state"].to_numpy()
     truth = _single_path_events(model, routes, truth_states, steps, blame)
     beliefs = tables.read_partition("beliefs", dp.beliefs, trace)
+    events = tables.read_partition("events", dp.events, trace)
     recovered = {
-        "viterbi": tables.read_partition("events", dp.events, trace),
+        "viterbi": events,
+        "viterbi_majority": events.filter(pl.col("support_share") >= MAJORITY),
         "naive": _single_path_events(model, routes, naive_states(beliefs, steps.height), steps,
                                      blame),
     }

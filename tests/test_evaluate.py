@@ -40,7 +40,8 @@ def test_recovery_on_real_traces(small_dataset: DataPaths) -> None:
     assert v["p90_weight_error"] <= n["p90_weight_error"]  # Viterbi paths beat the argmax
     trace = sorted(p.name.removeprefix("trace=") for p in small_dataset.recoveries.glob("*"))[0]
     rec = tables.read_partition("recoveries", small_dataset.recoveries, trace)
-    assert set(rec["method"].unique().to_list()) == {"viterbi", "naive"}
+    assert set(rec["method"].unique().to_list()) == {"viterbi", "viterbi_majority", "naive"}
+    assert report["viterbi_majority"]["precision"] >= v["precision"]
     truth = true_events(small_dataset, trace)
     assert (truth["support"] == 1).all() and truth.height > 0
     orjson.dumps(report)  # the report is plain JSON

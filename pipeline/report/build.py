@@ -229,7 +229,7 @@ def recovery_page(ctx: Context, doc: dict[str, Any] | None, why: str, path: Path
     """Recovery accuracy against ground truth: the paper's method and the naive baseline."""
     if doc is None:
         return page("Recovery accuracy", json_notice(path, why, "make eval"))
-    methods = [m for m in ("viterbi", "naive") if isinstance(doc.get(m), dict)]
+    methods = [m for m in ("viterbi", "viterbi_majority", "naive") if isinstance(doc.get(m), dict)]
     cols = ["recovered", "matched", "precision", "recall", "f1", "median_weight_error",
             "p90_weight_error"]
     rows = [[m, *[_num_or_none(doc[m].get(c)) for c in cols]] for m in methods]
