@@ -298,6 +298,18 @@ def travel_times(planner: Planner, tasks: list[Task], jobs: int) -> np.ndarray:
     return np.array(list(parallel_map(_travel, [(planner, t) for t in tasks], jobs)))
 
 
+def model_times(planner: Planner, oracle: OraclePlanner, tasks: list[Task]) -> np.ndarray:
+    """Expected travel time (s) of each task's route under the true model (the oracle's costs).
+
+    No execution noise: it tells route choice apart from what one run happens to meet.
+    """
+    out = []
+    for t in tasks:
+        cost = oracle.arc_costs(oracle.situation_weights(t.when, t.goal, None)[0])
+        out.append(sum(cost[a] for a in planner.plan(t.start, t.goal, t.when).arcs))
+    return np.array(out)
+
+
 def captured(default: np.ndarray, learned: np.ndarray, oracle: np.ndarray) -> float | None:
     """Share of the oracle's improvement over default costs that ``learned`` achieves."""
     gain = float(default.mean() - oracle.mean())
@@ -350,15 +362,19 @@ def learning_report(dp: DataPaths, tasks: int = 200,
     starts = [datetime.fromtimestamp(ns / 1e9, tz=UTC).replace(tzinfo=None) for ns in
               db.query(dp, "robot_starts")["start_ns"].to_list()]
     task_list = benefit_tasks(world, tasks, first, seed, repeats, starts)
-    times = {
-        "default": travel_times(Planner(world, None), task_list, jobs),
-        "arc_mean": travel_times(StaticPlanner(world, arc_means(training)), task_list, jobs),
-        "learned": travel_times(Planner(world, lookup), task_list, jobs),
-        "oracle": travel_times(OraclePlanner(world, clear_weights(world, truth)), task_list,
-                               jobs),
-    }
+    oracle = OraclePlanner(world, clear_weights(world, truth))
+    planners = {"default": Planner(world, None),
+                "arc_mean": StaticPlanner(world, arc_means(training)),
+                "learned": Planner(world, lookup), "oracle": oracle}
+    times = {k: travel_times(p, task_list, jobs) for k, p in planners.items()}
+    expected = {k: model_times(p, oracle, task_list) for k, p in planners.items()}
     benefit: dict[str, Any] = {"tasks": tasks, "runs_per_task": repeats, "mean_travel_s": {
         k: round(float(v.mean()), 2) for k, v in times.items()}}
+    benefit["expected_under_true_model"] = {
+        "mean_travel_s": {k: round(float(v.mean()), 2) for k, v in expected.items()},
+        "share_of_oracle_improvement": {
+            k: captured(expected["default"], expected[k], expected["oracle"])
+            for k in ("arc_mean", "learned")}}
     benefit["share_of_oracle_improvement"] = {
         k: captured(times["default"], times[k], times["oracle"]) for k in ("arc_mean", "learned")}
     benefit["share_of_situation_dependent_improvement"] = captured(
@@ -377,12 +393,15 @@ def learning_report(dp: DataPaths, tasks: int = 200,
         subset = training.filter(pl.col("trace").is_in(traces[:n]))
         subset = subset.filter(pl.len().over("arc") >= min_events)
         got = fit_all(subset, one_se=False, seed=seed, folds=folds) if subset.height else {}
-        t = (travel_times(Planner(world, lookup_from(got)), task_list, jobs) if got
-             else times["default"])
+        planner = Planner(world, lookup_from(got) if got else None)
+        t = travel_times(planner, task_list, jobs) if got else times["default"]
+        m = model_times(planner, oracle, task_list)
         points.append({"traces": n, "arcs_with_trees": len(got),
                        "mean_travel_s": round(float(t.mean()), 2),
                        "share_of_oracle_improvement": captured(times["default"], t,
-                                                               times["oracle"])})
+                                                               times["oracle"]),
+                       "share_expected_under_true_model": captured(
+                           expected["default"], m, expected["oracle"])})
     benefit["learning_curve"] = points
     report["planning_benefit"] = benefit
     report["seconds"] = round(time.perf_counter() - t0, 1)
