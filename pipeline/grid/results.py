@@ -203,8 +203,8 @@ def build_report(
     specs = (
         ("test", test, f"{ev} --maps test --seeds 50 --out {test}",
          "the study's 28 test maps, K = 0..200 step 25, seeds 0..49"),
-        ("training_check", train, f"{ev} --maps <the 113 training maps> --seeds 10 "
-         f"--k 0,50,100,150,200 --out {train}",
+        ("training_check", train, f"{ev} --maps all --maps-file <a YAML of the 113 training "
+         f"maps> --seeds 10 --k 0,50,100,150,200 --out {train}",
          "the 113 scaled maps the study trained on (not the test maps), seeds 0..9"),
         ("procedural_check", procedural, f"{ev} --maps random:64x64:0.3:30:5000 --seeds 10 "
          f"--out {procedural}", "30 procedural 64 x 64 maps of density 0.3 (map seeds "
