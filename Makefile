@@ -14,7 +14,7 @@ DATA     ?= data/$(DATASET)
 JOBS     ?= $(or $(patsubst -j%,%,$(filter -j%,$(MAKEFLAGS))),1)
 # a Dask cluster for the per-trace stages and the tree fits: local, local:N or tcp://host:8786
 SCHEDULER ?=
-ON       := $(if $(SCHEDULER),--scheduler $(SCHEDULER),--jobs $(JOBS))
+ON        = $(if $(SCHEDULER),--scheduler $(SCHEDULER),--jobs $(JOBS))
 PY       := $(VENV)/bin/python
 SITCOST  := $(VENV)/bin/sitcost --data $(DATA)
 INSTALLED := $(VENV)/.installed
