@@ -64,8 +64,9 @@ process: $(PROCESSED) ## ingest, Viterbi paths and traversal events for new or c
 
 # Runs when a raw file is new or changed; each stage of each trace then checks its own manifest,
 # so only new or changed traces cost work, and an interrupted run resumes where it stopped.
-# a dataset with a recipe is simulated first (real logs have none: their raw/ is all there is)
-RECIPE := $(wildcard datasets/recipes/$(DATASET).yaml)
+# a dataset with a recipe, in its own folder, is simulated first; a DATA folder of its own (real
+# logs) is never added to: its raw/ is all there is
+RECIPE := $(if $(filter data/$(DATASET),$(DATA)),$(wildcard datasets/recipes/$(DATASET).yaml))
 $(PROCESSED): $(INSTALLED) $(RAW_LIST) $(RAW_FILES) $(if $(RECIPE),$(RAW_DONE))
 	@mkdir -p $(@D)
 	$(SITCOST) process $(ON)
