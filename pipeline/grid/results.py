@@ -4,7 +4,8 @@ One self-describing document: what every planner does and its parameters, how th
 were chosen, what the learned priors were learned from, the study's published figures, and one
 section per evaluation (test maps; training maps; procedural maps), each with its command, maps,
 seeds, K values and the summary rows of ``sql/grid_summary.sql`` (every planner, and its shares
-of fewer / equal / more steps and both failed against SA*).
+of fewer / equal / more steps and both failed against SA*; ``sitcost grid summary --out <folder>``
+prints every other pairing).
 """
 
 from __future__ import annotations
@@ -78,7 +79,6 @@ def section(
         "k": list(ks),
         "planners": list(planners),
         "rows": sorted(per_planner.values(), key=lambda r: (r["k"], planners.index(r["planner"]))),
-        "pairwise": rows,
     }
 
 
