@@ -20,39 +20,28 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from collections.abc import Sequence
-from datetime import timedelta
 from functools import cache
 from pathlib import Path
 from typing import Any
 
 import duckdb
-import jsonschema
 import numpy as np
-import orjson
 import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from pipeline import paths
-from pipeline.errors import SchemaError, SitcostError
+from pipeline.errors import SitcostError
 from pipeline.grid.costed import PRIOR_NONE, PRIOR_WALL
 from pipeline.grid.env import Instance
 from pipeline.grid.maps import GridMap
-from pipeline.grid.protocol import run_episode
 from pipeline.grid.tracing import (
-    EPOCH,
-    GRID_START,
-    STEP_NS,
-    Messages,
-    TraceRecorder,
-    map_hash,
-    map_text,
+    record_episode,
     trace_name,
 )
 from pipeline.paths import DataPaths
 from pipeline.run import Settings, process_traces
-from pipeline.trace import TOPICS, TraceMeta, TraceWriter, schema_text
 
 BLOCKAGE_SQL = paths.SQL / "grid_blockage.sql"
 PRIORS_FILE = paths.REPO / "data" / "grid" / "learned" / "priors.parquet"
@@ -67,47 +56,9 @@ PRIORS_SCHEMA = pa.schema(
 )  # fmt: skip
 
 
-@cache
-def _validator(topic: str) -> jsonschema.protocols.Validator:
-    schema = orjson.loads(schema_text(TOPICS[topic]))
-    cls = jsonschema.validators.validator_for(schema)
-    return cls(schema)
-
-
-def message_faults(messages: Messages) -> list[str]:
-    """Why the declared schemas reject these messages (one line each); validators built once."""
-    faults = []
-    for topic, msg in messages:
-        err = jsonschema.exceptions.best_match(_validator(topic).iter_errors(msg))
-        if err is not None:
-            where = "/".join(str(p) for p in err.absolute_path) or "(message)"
-            faults.append(f"schemas/mcap/{TOPICS[topic]}.json rejects {topic} at {where}: "
-                          f"{err.message}")  # fmt: skip
-    return faults
-
-
 def record_trace(instance: Instance, planner: str, raw_dir: Path) -> Path:
-    """Play one episode and write it as ``<raw_dir>/<trace_name>.mcap`` (atomic), every message
-    validated against its schema first; the same file as ``tracing.record_episode``."""
-    recorder = TraceRecorder(instance)
-    row = run_episode(instance, planner, observer=recorder)
-    path = raw_dir / f"{trace_name(instance, planner)}.mcap"
-    for _, msgs in recorder.messages:
-        faults = message_faults(msgs)
-        if faults:
-            raise SchemaError(f"{path}: grid trace not written: " + "; ".join(faults))
-    start_ns = ((GRID_START - EPOCH) // timedelta(microseconds=1)) * 1000
-    meta = TraceMeta(
-        trace=path.stem, kind="grid", world=instance.map.name, world_hash=map_hash(instance.map),
-        model_hash=planner, seed=instance.seed, start_ns=start_ns, noise={},
-        extra={"K": str(instance.k), "planner": planner, "success": str(row["success"]).lower(),
-               "n_steps": str(row["steps"]), "horizon": str(recorder.horizon)},
-    )  # fmt: skip
-    with TraceWriter(path, meta, map_text(instance.map)) as w:
-        for step, msgs in recorder.messages:
-            for topic, msg in msgs:
-                w.message(topic, start_ns + step * STEP_NS, msg)
-    return path
+    """Play one episode and write it as ``<raw_dir>/<trace_name>.mcap`` (tracing.record_episode)."""
+    return record_episode(instance, planner, raw_dir)
 
 
 _MAPS: dict[str, GridMap] = {}

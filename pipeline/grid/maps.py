@@ -229,9 +229,8 @@ def select_maps(spec: str, maps_file: Path = SCALED_MAPS) -> list[GridMap]:
     """
     if spec.startswith("random:"):
         return parse_procedural_spec(spec)
-    folder = Path(spec)
-    if spec not in ("test", "all") and folder.is_dir():
-        return list(load_movingai_folder(folder).values())
+    if spec not in ("test", "all") and "," not in spec and Path(spec).is_dir():
+        return list(load_movingai_folder(Path(spec)).values())
     available = load_scaled_maps(maps_file)
     if spec == "all":
         return list(available.values())

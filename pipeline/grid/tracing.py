@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 from datetime import datetime, timedelta
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -98,17 +99,23 @@ def step_messages(
     ]
 
 
+@cache
+def _validator(topic: str) -> jsonschema.protocols.Validator:
+    """The topic's schema validator, built once (building it is most of validating)."""
+    schema = orjson.loads(schema_text(TOPICS[topic]))
+    cls = jsonschema.validators.validator_for(schema)
+    return cls(schema)
+
+
 def schema_faults(messages: Messages) -> list[str]:
     """Why the declared schemas reject these messages: one line per topic, empty if none."""
     faults = []
     for topic, msg in messages:
-        schema = orjson.loads(schema_text(TOPICS[topic]))
-        try:
-            jsonschema.validate(msg, schema)
-        except jsonschema.ValidationError as exc:
-            path = "/".join(str(p) for p in exc.absolute_path) or "(message)"
-            faults.append(f"schemas/mcap/{TOPICS[topic]}.json rejects {topic} at {path}: "
-                          f"{exc.message}")  # fmt: skip
+        err = jsonschema.exceptions.best_match(_validator(topic).iter_errors(msg))
+        if err is not None:
+            where = "/".join(str(p) for p in err.absolute_path) or "(message)"
+            faults.append(f"schemas/mcap/{TOPICS[topic]}.json rejects {topic} at {where}: "
+                          f"{err.message}")  # fmt: skip
     return faults
 
 

@@ -114,3 +114,12 @@ def test_static_components_are_four_connected() -> None:
     blocked = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=bool)
     labels = static_components(blocked)
     assert len(set(labels[~blocked].tolist())) == 5  # diagonal neighbours are not connected
+
+
+def test_a_long_list_of_names_is_not_taken_for_a_folder() -> None:
+    from pipeline.grid.maps import SCALED_MAPS, TEST_MAPS, select_maps
+
+    if not SCALED_MAPS.exists():
+        pytest.skip(f"{SCALED_MAPS} not available")
+    names = ",".join(list(TEST_MAPS) * 5)  # longer than a file name may be
+    assert [m.name for m in select_maps(names)] == list(TEST_MAPS) * 5
