@@ -23,17 +23,27 @@ def noise_from_json(text: str) -> Noise:
                  float(d["turn_fail"]))
 
 
+_WORLDS: dict[str, World] = {}
+
+
+def stored_world(dp: DataPaths, world_hash: str, origin: str) -> World:
+    """The world spec stored under its hash by ingest, parsed once per process."""
+    if world_hash not in _WORLDS:
+        path = dp.worlds / f"{world_hash}.yaml"
+        if not path.exists():
+            raise TraceError(origin, f"world spec {world_hash} not attached or stored")
+        _WORLDS[world_hash] = parse_world(path.read_text(), str(path))
+    return _WORLDS[world_hash]
+
+
 def trace_model(dp: DataPaths, trace: str) -> Model:
     """The POMDP a trace was logged under: its attached world spec compiled with its noise.
 
     Raises TraceError when the world spec is not there or does not give the recorded model hash.
     """
     row = trace_row(dp, trace)
-    world_file = dp.worlds / f"{row['world_hash']}.yaml"
-    if not world_file.exists():
-        raise TraceError(row["file"], f"world spec {row['world_hash']} not attached or stored")
-    world = parse_world(world_file.read_text(), str(world_file))
-    model = compile_world(world, noise_from_json(str(row["noise"])))
+    model = compile_world(stored_world(dp, str(row["world_hash"]), str(row["file"])),
+                          noise_from_json(str(row["noise"])))
     if model.hash != row["model_hash"]:
         raise TraceError(row["file"], f"model hash {model.hash} differs from the recorded "
                          f"{row['model_hash']}")
@@ -51,8 +61,7 @@ def dataset_world(dp: DataPaths, name: str | None = None) -> World:
     if rows.height != 1:
         raise TraceError(dp.root, f"{rows.height} robot worlds in the dataset "
                          f"({', '.join(rows['world'].to_list())}): name one with --world")
-    path = dp.worlds / f"{rows['world_hash'][0]}.yaml"
-    return parse_world(path.read_text(), str(path))
+    return stored_world(dp, str(rows["world_hash"][0]), str(dp.root))
 
 
 def ingested_traces(dp: DataPaths) -> list[str]:

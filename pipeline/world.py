@@ -20,6 +20,7 @@ from pipeline import paths
 from pipeline.errors import WorldSpecError
 
 ARC_TYPES = ("corridor", "door", "lobby", "room")
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's is ~10x faster
 DAYS = ("mon", "tue", "wed", "thu", "fri", "sat", "sun")
 
 
@@ -183,7 +184,7 @@ def _days(raw: Any, where: str) -> tuple[int, ...]:
 def parse_world(text: str, origin: str = "<world>") -> World:
     """Parse and validate a world spec from its YAML text; ``origin`` names it in errors."""
     try:
-        raw = yaml.safe_load(text)
+        raw = yaml.load(text, Loader=_LOADER)  # a safe loader (the C one where libyaml is built)
     except yaml.YAMLError as exc:
         raise WorldSpecError(f"{origin}: not valid YAML ({exc})") from exc
     if not isinstance(raw, dict):
