@@ -112,8 +112,9 @@ def visits(model: Model, routes: CellRoutes, states: np.ndarray, dt_s: np.ndarra
     first = 1
     if resume is not None:
         head, at = resume
-        out = [replace(v) for v in head]
-        out[-1].time_s = out[-1].closed_s
+        # only the last visit of the head still gets a share of the dwell after it: the
+        # others are final and shared with the other path, the last is copied
+        out = [*head[:-1], replace(head[-1], time_s=head[-1].closed_s)]
         pending_prev, first = out[-1], at + 1
 
     def expected(arc: int, step: int) -> float:
