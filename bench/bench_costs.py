@@ -84,7 +84,8 @@ def events(world: World, seed: int) -> pl.DataFrame:
                 "ct_s": int(secs[k]), "speed_cm_s": float(speed[k]),
                 "prior_arc": int(rng.integers(-1, 3)) + arc, "goal": stops[k % len(stops)],
                 "year": when.year, "month": when.month, "date": when.day,
-                "day_of_week": (when.weekday() + 1) % 7, "support": 1, "blame": "none",
+                "day_of_week": (when.weekday() + 1) % 7, "support": 1, "support_share": 1.0,
+                "blame": "none",
             })
     return pl.DataFrame(rows).sort("entry_ns")
 
