@@ -16,12 +16,12 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import best_of, machine  # noqa: E402
+from common import best_of, machine
 
-from pipeline.datasets import load_recipe  # noqa: E402
-from pipeline.ingest import ingest_trace  # noqa: E402
-from pipeline.paths import REPO, DataPaths  # noqa: E402
-from pipeline.run import simulate_dataset  # noqa: E402
+from pipeline.datasets import load_recipe
+from pipeline.ingest import ingest_trace
+from pipeline.paths import REPO, DataPaths
+from pipeline.run import simulate_dataset
 
 
 def plain_iteration(files: list[Path]) -> int:
