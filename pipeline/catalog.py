@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import orjson
 import polars as pl
 
@@ -27,13 +29,15 @@ _WORLDS: dict[str, World] = {}
 
 
 def stored_world(dp: DataPaths, world_hash: str, origin: str) -> World:
-    """The world spec stored under its hash by ingest, parsed once per process."""
-    if world_hash not in _WORLDS:
-        path = dp.worlds / f"{world_hash}.yaml"
-        if not path.exists():
-            raise TraceError(origin, f"world spec {world_hash} not attached or stored")
-        _WORLDS[world_hash] = parse_world(path.read_text(), str(path))
-    return _WORLDS[world_hash]
+    """The world spec stored under its hash by ingest; parsed once per process per text."""
+    path = dp.worlds / f"{world_hash}.yaml"
+    if not path.exists():
+        raise TraceError(origin, f"world spec {world_hash} not attached or stored")
+    text = path.read_text()
+    key = hashlib.sha256(text.encode()).hexdigest()
+    if key not in _WORLDS:
+        _WORLDS[key] = parse_world(text, str(path))
+    return _WORLDS[key]
 
 
 def trace_model(dp: DataPaths, trace: str) -> Model:

@@ -89,7 +89,7 @@ def _merge_into(path: Path, key: str, value: object) -> None:
     """Set ``key`` of the JSON object in ``path`` (created if absent), atomically."""
     import orjson
 
-    from pipeline.manifest import write_atomic
+    from pipeline.atomic import write_atomic
 
     doc = orjson.loads(path.read_bytes()) if path.exists() else {}
     doc[key] = value

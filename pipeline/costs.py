@@ -21,7 +21,6 @@ per arc in :class:`CostResult`:
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -34,6 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline import tables
+from pipeline.atomic import replacing, write_atomic
 from pipeline.errors import LookupFileError
 
 NUMERIC = ("ct_s", "speed_cm_s", "year", "month", "date")
@@ -97,25 +97,16 @@ def leaf_table(df: pl.DataFrame, origin: str = "<leaf table>") -> pa.Table:
         raise LookupFileError(f"{origin}: cannot cast to the declared schema ({exc})") from exc
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def write_lookup(table: pa.Table, parquet: Path, json_path: Path | None = None) -> None:
     """Write the leaf table atomically as Parquet (and, if given, its compact JSON form)."""
     if not table.schema.equals(leaf_schema()):
         raise LookupFileError(f"{parquet}: leaf table schema differs from the declared costs")
-    parquet.parent.mkdir(parents=True, exist_ok=True)
-    tmp = parquet.with_name(f".{parquet.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp, compression="zstd")
-    os.replace(tmp, parquet)
+    with replacing(parquet) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
     if json_path is not None:
         doc = {"format": JSON_FORMAT, "columns": table.schema.names,
                "rows": [list(r.values()) for r in table.to_pylist()]}
-        _atomic_bytes(json_path, orjson.dumps(doc) + b"\n")
+        write_atomic(json_path, orjson.dumps(doc) + b"\n")
 
 
 # ------------------------------------------------------------------------------------ reading

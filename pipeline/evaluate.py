@@ -19,8 +19,9 @@ import orjson
 import polars as pl
 
 from pipeline import tables
+from pipeline.atomic import write_atomic
 from pipeline.catalog import ingested_traces, trace_model, trace_row
-from pipeline.manifest import read_manifest, write_atomic
+from pipeline.manifest import read_manifest
 from pipeline.paths import DataPaths
 from pipeline.traversals import (
     Blame,

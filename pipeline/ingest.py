@@ -16,8 +16,9 @@ import polars as pl
 import pyarrow as pa
 
 from pipeline import tables
+from pipeline.atomic import write_atomic
 from pipeline.errors import SchemaError, TraceError
-from pipeline.manifest import Manifest, write_atomic, write_manifest
+from pipeline.manifest import Manifest, write_manifest
 from pipeline.paths import DataPaths
 from pipeline.pomdp import ACTIONS, FEATURES
 from pipeline.trace import REQUIRED_TOPICS, TraceContents, read_trace

@@ -6,13 +6,12 @@ rejected trace is not retried by the next ``make`` and the stages after it know 
 
 from __future__ import annotations
 
-import os
-import socket
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import orjson
 
+from pipeline.atomic import write_atomic
 from pipeline.errors import SchemaError
 from pipeline.paths import DataPaths
 
@@ -32,14 +31,6 @@ class Manifest:
     def usable(self) -> bool:
         """The stage produced output that later stages can read."""
         return self.status in ("ok", "partial")
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write bytes to path through a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{socket.gethostname()}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def write_manifest(dp: DataPaths, m: Manifest) -> Path:

@@ -14,12 +14,12 @@ for forward and + 1 for reverse. The names and arc ids are kept in ``metadata``.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import orjson
 
+from pipeline.atomic import write_atomic
 from pipeline.costs import DEFAULT_WEIGHT
 from pipeline.planner import arc_time_s
 from pipeline.world import World
@@ -71,8 +71,6 @@ def route_graph_geojson(world: World, weights: dict[int, float], speed_cm_s: flo
 
 def write_route_graph(path: Path, graph: dict[str, Any]) -> Path:
     """Write a route graph atomically as JSON (sorted keys: same graph -> same bytes)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(orjson.dumps(graph, option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2) + b"\n")
-    os.replace(tmp, path)
+    write_atomic(path, orjson.dumps(graph, option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2)
+                 + b"\n")
     return path

@@ -32,6 +32,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from pipeline import db, paths
+from pipeline.atomic import replacing
 from pipeline.errors import QueryRefused, SitcostError
 from pipeline.paths import DataPaths
 from pipeline.world import parse_world
@@ -202,13 +203,11 @@ def format_table(result: Result) -> str:
 
 def write_result(table: pa.Table, out: Path, fmt: str) -> None:
     """Write an answer as CSV or Parquet (zstd), atomically."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    if fmt == "csv":
-        pacsv.write_csv(table, tmp)
-    else:
-        pq.write_table(table, tmp, compression="zstd")
-    os.replace(tmp, out)
+    with replacing(out) as tmp:
+        if fmt == "csv":
+            pacsv.write_csv(table, tmp)
+        else:
+            pq.write_table(table, tmp, compression="zstd")
 
 
 def run_sql(con: duckdb.DuckDBPyConnection, sql: str, out: TextIO,

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import socket
 from functools import cache
 from pathlib import Path
 
@@ -18,6 +16,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline import paths
+from pipeline.atomic import replacing
 from pipeline.errors import SchemaError
 
 _TYPES: dict[str, pa.DataType] = {
@@ -62,10 +61,8 @@ def write_partition(table: str, table_dir: Path, trace: str, df: pl.DataFrame) -
     """Write one trace's partition atomically (temporary file, then rename); returns its path."""
     arrow = conform(table, df)
     out = partition_file(table_dir, trace)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{PART}.{socket.gethostname()}.{os.getpid()}.tmp")
-    pq.write_table(arrow, tmp, compression="zstd")
-    os.replace(tmp, out)
+    with replacing(out) as tmp:
+        pq.write_table(arrow, tmp, compression="zstd")
     return out
 
 

@@ -101,7 +101,8 @@ class TraceWriter:
         self.meta = meta
         self.world_text = world_text
         self.topics = topics
-        self._tmp = self.path.with_name(f".{self.path.name}.{socket.gethostname()}.{os.getpid()}.tmp")
+        self._tmp = self.path.with_name(f".{self.path.name}.{socket.gethostname()}.{os.getpid()}"
+                                        ".tmp")
         self._stream: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}

@@ -20,7 +20,6 @@ for category splits; it only steers the choice of tree size).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,6 +33,7 @@ from sklearn.model_selection import KFold
 from sklearn.tree import DecisionTreeRegressor
 
 from pipeline import costs, db
+from pipeline.atomic import write_atomic
 from pipeline.costs import CATEGORICAL, FEATURES, NUMERIC, Situation
 from pipeline.paths import DataPaths
 
@@ -339,10 +339,7 @@ def tree_doc(arc: int, fitted: FittedTree, seed: int, folds: int) -> dict[str, A
 
 
 def _write_json(path: Path, doc: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(orjson.dumps(doc, option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2) + b"\n")
-    os.replace(tmp, path)
+    write_atomic(path, orjson.dumps(doc, option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2) + b"\n")
 
 
 def tree_file(dp: DataPaths, arc: int) -> Path:

@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from collections.abc import Sequence
@@ -16,6 +15,7 @@ from typing import Any
 import orjson
 
 from pipeline import paths
+from pipeline.atomic import write_atomic
 from pipeline.errors import SitcostError
 from pipeline.grid.env import HORIZON, RADIUS, Instance
 from pipeline.grid.maps import SCALED_MAPS, GridMap, select_maps
@@ -100,10 +100,7 @@ def summary_text(rows: Sequence[dict[str, Any]]) -> str:
 
 def write_json_atomic(path: Path, doc: dict[str, Any]) -> None:
     """Write ``doc`` as indented JSON to ``path`` via a temporary file in the same folder."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(orjson.dumps(doc, option=orjson.OPT_INDENT_2) + b"\n")
-    os.replace(tmp, path)
+    write_atomic(path, orjson.dumps(doc, option=orjson.OPT_INDENT_2) + b"\n")
 
 
 def command_line() -> str:

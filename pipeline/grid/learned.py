@@ -18,7 +18,6 @@ The learning episodes use seeds from ``LEARNING_SEED0`` on, disjoint from the ev
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
@@ -32,6 +31,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from pipeline import paths
+from pipeline.atomic import replacing
 from pipeline.errors import SitcostError
 from pipeline.grid.costed import PRIOR_NONE, PRIOR_WALL
 from pipeline.grid.env import Instance
@@ -160,10 +160,8 @@ def priors_table(counts: pl.DataFrame, wall_min_seen: int = WALL_MIN_SEEN) -> pl
 
 def write_priors(table: pl.DataFrame, path: Path = PRIORS_FILE) -> Path:
     """Write the priors table as zstd Parquet, atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    pq.write_table(table.to_arrow().cast(PRIORS_SCHEMA), tmp, compression="zstd")
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        pq.write_table(table.to_arrow().cast(PRIORS_SCHEMA), tmp, compression="zstd")
     return path
 
 

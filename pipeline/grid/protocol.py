@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import multiprocessing as mp
-import os
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -24,6 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline import paths
+from pipeline.atomic import replacing
 from pipeline.grid import observant as _observant  # noqa: F401  (registers its planners)
 from pipeline.grid.astar import astar, search_buffers
 from pipeline.grid.env import HORIZON, RADIUS, GridEnv, Instance, Observation
@@ -161,12 +161,10 @@ def finished_episodes(out: Path) -> set[tuple[str, int, int, str]]:
 
 def write_part(out: Path, chunk: Chunk, rows: list[dict[str, Any]]) -> Path:
     """Write one chunk's rows as a zstd Parquet part, atomically."""
-    out.mkdir(parents=True, exist_ok=True)
     final = out / chunk.part_name()
-    tmp = out / f".{final.name}.tmp-{os.getpid()}"
     table = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
-    pq.write_table(table, tmp, compression="zstd")
-    os.replace(tmp, final)
+    with replacing(final) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
     return final
 
 

@@ -26,10 +26,10 @@ import orjson
 import polars as pl
 
 from pipeline import db, paths
+from pipeline.atomic import write_atomic
 from pipeline.catalog import dataset_world
 from pipeline.costs import CostLookup, Situation
 from pipeline.learning import corridor_day, first_weekday
-from pipeline.manifest import write_atomic
 from pipeline.paths import DataPaths
 from pipeline.planner import NoRoute, Plan, Planner, arc_time_s
 from pipeline.report import svg
