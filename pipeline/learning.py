@@ -303,11 +303,8 @@ def model_times(planner: Planner, oracle: OraclePlanner, tasks: list[Task]) -> n
 
     No execution noise: it tells route choice apart from what one run happens to meet.
     """
-    out = []
-    for t in tasks:
-        cost = oracle.arc_costs(oracle.situation_weights(t.when, t.goal, None)[0])
-        out.append(sum(cost[a] for a in planner.plan(t.start, t.goal, t.when).arcs))
-    return np.array(out)
+    return np.array([oracle.route_cost(planner.plan(t.start, t.goal, t.when).arcs, t.when, t.goal)
+                     for t in tasks])
 
 
 def captured(default: np.ndarray, learned: np.ndarray, oracle: np.ndarray) -> float | None:

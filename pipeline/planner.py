@@ -1,19 +1,22 @@
 """The path planner with situation-dependent costs (paper section 5): A* over the topological map.
 
-Each time it plans, the planner asks the cost lookup for the weights of every arc in the current
+Each time it plans, the planner asks the cost lookup for the weights of the arcs in the current
 situation, and an arc's cost is its expected travel time in seconds::
 
     length [m] x 100 / speed [cm/s] x weight + blockage probability x recovery cost [s]
 
+The prior arc is one of the situation's features (a turn costs differently from coming straight
+on), so the search runs over (node, arc arrived by) states and prices each arc with the arc
+before it on the route; the first arc gets the prior arc the robot gives.
+
 The heuristic is the straight-line distance to the goal at the fastest the map allows, distance
-x 100 / speed x min(1, smallest weight in this plan's cost map): every arc is a straight segment
-at least as long as the distance between its ends and the blockage term is never negative, so
-the heuristic never overestimates (admissible) and A* returns a least-cost route.
+x 100 / speed x min(1, the smallest weight any arc can have in this situation): every arc is a
+straight segment at least as long as the distance between its ends and the blockage term is never
+negative, so the heuristic never overestimates (admissible) and A* returns a least-cost route.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -39,7 +42,8 @@ def arc_time_s(arc: Arc, weight: float, speed_cm_s: float) -> float:
 
 @dataclass(frozen=True)
 class Plan:
-    """A route: nodes start first, the arcs between them, expected time, and the costs used."""
+    """A route: nodes start first, the arcs between them, expected time (s), and the weight of
+    each of its arcs as priced (with the arc before it as the prior arc)."""
 
     nodes: list[str]
     arcs: list[int]
@@ -90,34 +94,87 @@ class Planner:
         return {a: arc_time_s(self.world.arcs[a], weights[a], self.speed_cm_s)
                 for a in self._arc_ids}
 
-    def heuristic(self, goal: str, weights: dict[int, float]) -> dict[str, float]:
-        """Admissible estimate (s) of the cost from every node to ``goal``."""
-        floor = min(1.0, *weights.values()) if weights else 1.0
+    def weight_floor(self, when: datetime, goal: str) -> float:
+        """A lower bound of every arc's weight in this situation, whatever the prior arc."""
+        if self.lookup is not None:
+            return min(DEFAULT_WEIGHT, float(self.lookup.value.min(initial=DEFAULT_WEIGHT)))
+        return min(DEFAULT_WEIGHT, *self.situation_weights(when, goal, None)[0].values())
+
+    def heuristic(self, goal: str, floor: float) -> dict[str, float]:
+        """Admissible estimate (s) of the cost from every node to ``goal`` at weight ``floor``."""
         gx, gy = self.graph.nodes[goal]["xy"]
         per_m = 100.0 / self.speed_cm_s * floor
         return {n: math.hypot(x - gx, y - gy) * per_m
                 for n, (x, y) in self.graph.nodes(data="xy")}
 
     def plan(self, start: str, goal: str, when: datetime, prior_arc: int | None = -1) -> Plan:
-        """The least expected-time route from ``start`` to ``goal`` in the situation at ``when``."""
+        """The least expected-time route from ``start`` to ``goal`` in the situation at ``when``.
+
+        States are (node, arc arrived by); leaving by arc a costs a's time priced with the arc
+        arrived by as the prior arc (``prior_arc`` for the start).
+        """
         for node in (start, goal):
             if node not in self.graph:
                 raise NoRoute(f"world {self.world.name}: no node {node!r}")
-        weights, fallbacks = self.situation_weights(when, goal, prior_arc)
-        cost = self.arc_costs(weights)
-        h = self.heuristic(goal, weights)
+        by_prior: dict[int | None, tuple[dict[int, float], dict[int, float],
+                                         dict[int, tuple[str, ...]]]] = {}
 
-        def edge_cost(u: str, v: str, d: dict[str, list[int]]) -> float:
-            return min(cost[a] for a in d["arcs"])
+        def priced(prior: int | None) -> tuple[dict[int, float], dict[int, float],
+                                               dict[int, tuple[str, ...]]]:
+            if prior not in by_prior:
+                w, fb = self.situation_weights(when, goal, prior)
+                by_prior[prior] = (w, self.arc_costs(w), fb)
+            return by_prior[prior]
+
+        h = self.heuristic(goal, self.weight_floor(when, goal))
+        origin: tuple[str, int | None] = (start, prior_arc)
+        done = "goal"
+        lines = nx.DiGraph()
+        lines.add_node(origin)
+        stack = [origin]
+        while stack:  # the states reachable from the start, and their moves
+            state = stack.pop()
+            node, came_by = state
+            if node == goal:
+                lines.add_edge(state, done, arc=None)
+                continue
+            for other, data in self.graph[node].items():
+                for arc in data["arcs"]:
+                    if arc == came_by:
+                        continue
+                    nxt = (other, arc)
+                    if nxt not in lines:
+                        stack.append(nxt)
+                    lines.add_edge(state, nxt, arc=arc)
+
+        def move_cost(u: tuple[str, int | None], v: object, d: dict[str, int | None]) -> float:
+            return 0.0 if d["arc"] is None else priced(u[1])[1][d["arc"]]
+
+        def estimate(u: object, _: object) -> float:
+            return 0.0 if u == done else h[u[0]]  # type: ignore[index]
 
         try:
-            nodes = nx.astar_path(self.graph, start, goal, heuristic=lambda n, _: h[n],
-                                  weight=edge_cost)
+            states = nx.astar_path(lines, origin, done, heuristic=estimate, weight=move_cost)
         except nx.NetworkXNoPath as exc:
             raise NoRoute(f"world {self.world.name}: no route {start} -> {goal}") from exc
-        arcs = [min(self.graph.edges[u, v]["arcs"], key=lambda a: (cost[a], a))
-                for u, v in itertools.pairwise(nodes)]
-        return Plan(nodes, arcs, sum(cost[a] for a in arcs), weights, fallbacks)
+        route = states[1:-1]
+        arcs = [a for _, a in route]
+        priors = [prior_arc, *arcs[:-1]]
+        weights = {a: priced(p)[0][a] for a, p in zip(arcs, priors, strict=True)}
+        fallbacks = {a: priced(p)[2][a] for a, p in zip(arcs, priors, strict=True)
+                     if a in priced(p)[2]}
+        expected = sum(priced(p)[1][a] for a, p in zip(arcs, priors, strict=True))
+        return Plan([start, *(n for n, _ in route)], arcs, expected, weights, fallbacks)
+
+    def route_cost(self, arcs: list[int], when: datetime, goal: str,
+                   prior_arc: int | None = -1) -> float:
+        """Expected seconds of a given route in this planner's costs (each arc priced with the
+        arc before it, as plan() does)."""
+        total = 0.0
+        for arc, prior in zip(arcs, [prior_arc, *arcs[:-1]], strict=True):
+            w, _ = self.situation_weights(when, goal, prior)
+            total += arc_time_s(self.world.arcs[arc], w[arc], self.speed_cm_s)
+        return total
 
     def plan_route(self, world: World, start: str, goal: str, when: datetime) -> list[int]:
         """The simulator's RoutePlanner contract: arc ids from ``start`` to ``goal``."""

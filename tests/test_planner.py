@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import heapq
 import itertools
 from datetime import datetime
 
 import lobby_events as le
-import networkx as nx
 import pytest
 
 from pipeline import train
@@ -36,7 +36,9 @@ def test_through_the_lobby_in_the_morning_around_it_at_lunch(planner: Planner) -
     assert contains(morning.arcs, LOBBY_WAY) and not set(BYPASS) & set(morning.arcs)
     assert contains(lunch.arcs, BYPASS) and not {a for a in lunch.arcs if 10 <= a <= 21}
     assert morning.nodes[0] == "O1" and morning.nodes[-1] == "O4"
-    assert lunch.weights[12] > 3.5 and morning.weights[12] < 1.2
+    assert morning.weights[12] < 1.2  # the plan carries the weights of its own arcs
+    lunch_w, _ = planner.situation_weights(WED.replace(hour=12), "O4", 5)
+    assert lunch_w[12] > 3.5  # the lobby arc it avoided, coming from corridor A
     saturday = planner.plan("O1", "O4", datetime(2025, 3, 15, 12))
     assert contains(saturday.arcs, LOBBY_WAY)
 
@@ -49,22 +51,41 @@ def test_without_a_lookup_the_shortest_way(planner: Planner) -> None:
         sum(planner.world.arcs[a].length for a in route.arcs) * 100 / 35.0)
 
 
-def dijkstra_costs(planner: Planner, when: datetime, goal: str) -> dict[str, float]:
-    weights, _ = planner.situation_weights(when, goal, -1)
-    cost = planner.arc_costs(weights)
-    lengths = nx.single_source_dijkstra_path_length(
-        planner.graph, goal, weight=lambda u, v, d: min(cost[a] for a in d["arcs"]))
-    return {str(n): float(t) for n, t in lengths.items()}
+def dijkstra_costs(planner: Planner, when: datetime, goal: str) -> dict[tuple[str, int], float]:
+    """Least cost to the goal from every (node, arc arrived by) state, each arc priced with the
+    arc before it: a plain Dijkstra backwards over states, independent of the planner's A*."""
+    world = planner.world
+    price = {p: planner.arc_costs(planner.situation_weights(when, goal, p)[0])
+             for p in [-1, *world.arcs]}
+    into: dict[str, list[tuple[int, str]]] = {}  # node -> (arc, node it comes from)
+    for a in world.arcs.values():
+        into.setdefault(a.v, []).append((a.id, a.u))
+        into.setdefault(a.u, []).append((a.id, a.v))
+    best: dict[tuple[str, int], float] = {}
+    heap = [(0.0, goal, p) for p in [-1, *(arc for arc, _ in into[goal])]]
+    while heap:
+        c, node, came_by = heapq.heappop(heap)
+        if (node, came_by) in best:
+            continue
+        best[(node, came_by)] = c
+        # the state (node, came_by) is reached from (prev, q) by arc came_by, priced with q
+        if came_by < 0:
+            continue
+        a = world.arcs[came_by]
+        prev = a.u if a.v == node else a.v
+        for q in [-1, *(arc for arc, _ in into[prev])]:  # arcs that can arrive at prev
+            if q != came_by and (prev, q) not in best:
+                heapq.heappush(heap, (c + price[q][came_by], prev, q))
+    return best
 
 
 @pytest.mark.parametrize("hour", [9, 12])
 def test_heuristic_is_admissible(planner: Planner, hour: int) -> None:
     when = WED.replace(hour=hour)
     for goal in ("O4", "O8", "N2", "A0"):
-        weights, _ = planner.situation_weights(when, goal, -1)
-        h = planner.heuristic(goal, weights)
+        h = planner.heuristic(goal, planner.weight_floor(when, goal))
         exact = dijkstra_costs(planner, when, goal)
-        assert all(h[n] <= exact[n] + 1e-9 for n in exact)
+        assert all(h[n] <= c + 1e-9 for (n, _), c in exact.items())
         assert h[goal] == 0.0
 
 
@@ -74,8 +95,17 @@ def test_astar_cost_equals_dijkstra(planner: Planner, hour: int) -> None:
     stops = ["A0", "O1", "O3", "O4", "O6b", "O7", "O8", "N2", "B4"]
     for start, goal in itertools.permutations(stops, 2):
         plan = planner.plan(start, goal, when)
-        assert plan.expected_s == pytest.approx(dijkstra_costs(planner, when, goal)[start])
+        assert plan.expected_s == pytest.approx(dijkstra_costs(planner, when, goal)[(start, -1)])
+        assert plan.expected_s == pytest.approx(planner.route_cost(plan.arcs, when, goal))
         assert plan.arcs == planner.plan_route(planner.world, start, goal, when)
+
+
+def test_each_arc_is_priced_with_the_arc_before_it(planner: Planner) -> None:
+    when = WED.replace(hour=9)
+    plan = planner.plan("O1", "O4", when)
+    for arc, prior in zip(plan.arcs, [-1, *plan.arcs[:-1]], strict=True):
+        w, _ = planner.situation_weights(when, "O4", prior)
+        assert plan.weights[arc] == w[arc]
 
 
 def test_bad_requests_raise_no_route(planner: Planner) -> None:

@@ -357,7 +357,7 @@ def route_tasks(ctx: Context, when: datetime) -> list[tuple[str, str]]:
                 pd, pl_ = default.plan(a, b, when), learned.plan(a, b, when)
             except NoRoute:
                 continue
-            gain = plan_cost(ctx.world, pd, pl_.weights, ctx.speed_cm_s) - pl_.expected_s
+            gain = learned.route_cost(pd.arcs, when, b) - pl_.expected_s
             if pd.arcs != pl_.arcs and (best is None or gain > best[0] + 1e-9):
                 best = (gain, (a, b))
     return [first] if best is None or best[1] == first else [first, best[1]]
@@ -370,7 +370,6 @@ def routes_page(ctx: Context) -> str:
         return page("Default and learned routes", missing("the cost lookup", "sitcost train"))
     trees = tree_arc_ids(ctx)
     weights = arc_weights(ctx, when)
-    learned_w = {a: 1.0 if w is None else w for a, w in weights.items()}
     body = para(f"Situation {situation_label(when)}, speed {ctx.speed_cm_s:.1f} cm/s. Left: "
                 "the route with every weight at the default 1.0 on the default map; right: the "
                 "route with the learned weights, on the map by learned cost.")
@@ -389,7 +388,8 @@ def routes_page(ctx: Context) -> str:
                         f"(b) learned route {start} to {goal}",
                         routes=[svg.Route("learned route", tuple(pln.arcs), "#15a34a")],
                         label_nodes=[start, goal])
-        cost_d = plan_cost(ctx.world, pd, learned_w, ctx.speed_cm_s)
+        learned = Planner(ctx.world, ctx.lookup, ctx.speed_cm_s)
+        cost_d = learned.route_cost(pd.arcs, when, goal)
         body += f"<h2>{esc(start)} to {esc(goal)}</h2>" + row(figure(a), figure(b))
         body += table(["route", "arcs", "expected s, default costs",
                        "expected s, learned costs"],
