@@ -36,26 +36,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shutil
 import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine
+
 from pipeline.cluster import dask_client, process_traces_on_cluster
 from pipeline.datasets import load_recipe, runs
 from pipeline.paths import REPO, DataPaths
 from pipeline.run import Settings, process_traces, simulate_dataset
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def raw_files(n: int, raw: Path) -> list[Path]:
@@ -108,8 +100,7 @@ def main() -> int:
     args = ap.parse_args()
     files = raw_files(args.traces, args.raw or args.work / "raw")
     n = len(files)
-    print(f"machine: {os.cpu_count()} cores, {cpu_model()}, load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at start")
+    print(machine())
     print(f"dataset: paper, first {n} of 651 traces, {sum(f.stat().st_size for f in files) / n / 1e6:.2f} MB MCAP per trace")
 
     single1 = timed_single(args.work / "single-1", files, 1)

@@ -15,11 +15,14 @@ from __future__ import annotations
 
 import argparse
 import heapq
-import os
-import platform
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine
 
 from pipeline.grid.env import DOWN, LEFT, RIGHT, UP, WAIT, Cell, Instance, Observation
 from pipeline.grid.maps import TEST_MAPS, load_scaled_maps
@@ -107,17 +110,6 @@ class PythonSAStar(Planner):
         return action
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def measure(instances: list[Instance], planner: str) -> dict[str, float]:
     """Totals over the episodes: decisions, planner and env seconds, expansions, successes."""
     rows = [run_episode(inst, planner) for inst in instances]
@@ -147,7 +139,7 @@ def main() -> None:
     maps = load_scaled_maps()
     square = [maps[n] for n in TEST_MAPS if maps[n].shape == (64, 64)]
     instances = [Instance(m, s, args.k) for m in square for s in range(args.seeds)]
-    print(f"machine: {os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}")
+    print(machine())
     print(f"episodes: {len(square)} 64x64 test maps x {args.seeds} seeds at K = {args.k}, one core")
     names = ["sastar", "astar", *OBSERVANT]
     warm_up(names)

@@ -12,6 +12,7 @@ from a sample, or measured with --paper-full.
 from __future__ import annotations
 
 import os
+import sys
 
 # one BLAS thread: the dense baseline must not be slowed by thread oversubscription on a
 # shared machine (the simulator itself uses no BLAS)
@@ -19,7 +20,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import platform  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from multiprocessing import Pool  # noqa: E402
@@ -27,19 +27,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine  # noqa: E402
+
 from pipeline import paths  # noqa: E402
 from pipeline.datasets import RunSpec, load_recipe, runs  # noqa: E402
 from pipeline.simulate import kinematics, run_model, simulate_run, simulate_trace, write_trace  # noqa: E402
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def belief_update_rates(run: RunSpec, n: int = 2000) -> tuple[float, float]:
@@ -95,7 +88,7 @@ def main() -> None:
     ap.add_argument("--paper-full", action="store_true",
                     help="generate all 651 paper traces with 2 processes (minutes)")
     args = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}")
+    print(machine())
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         default = runs(load_recipe("default"))

@@ -14,8 +14,7 @@ Uses datasets/worlds/exposition.yaml when it exists, else a synthetic grid of co
 from __future__ import annotations
 
 import argparse
-import os
-import platform
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -25,27 +24,14 @@ import numpy as np
 import polars as pl
 import scipy.sparse as sp
 
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine
+
 from pipeline import paths
 from pipeline import simulate as sim
 from pipeline import viterbi as vt
 from pipeline.pomdp import FORWARD, LEFT, N_OBS, RIGHT, STOP, Model, compile_world
 from pipeline.world import World, load_world, parse_world
-
-
-def machine() -> str:
-    """nproc, CPU model and Python/numba versions, one line."""
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import numba
-
-    return (f"{len(os.sched_getaffinity(0))} cores ({os.cpu_count()} online), {model}, "
-            f"Python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}")
 
 
 def grid_world_text(n: int = 10, spacing: int = 12) -> str:
@@ -269,7 +255,9 @@ def main() -> None:
     t0 = time.perf_counter()
     model = compile_world(world)
     t_compile = time.perf_counter() - t0
-    print(f"machine: {machine()}")
+    import numba
+
+    print(f"{machine()}, numpy {np.__version__}, numba {numba.__version__}")
     print(f"world: {world.name}, {model.n_cells} cells, {model.n_states} states "
           f"(compiled in {t_compile:.1f} s); float64 log space")
     vs_hmmlearn(model, args.hmm_steps, rng)

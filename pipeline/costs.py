@@ -34,7 +34,7 @@ import pyarrow.parquet as pq
 
 from pipeline import tables
 from pipeline.atomic import replacing, write_atomic
-from pipeline.errors import LookupFileError
+from pipeline.errors import LookupFileError, SchemaError
 
 NUMERIC = ("ct_s", "speed_cm_s", "year", "month", "date")
 CATEGORICAL = ("day_of_week", "prior_arc", "goal")
@@ -87,14 +87,10 @@ class CostResult:
 # ------------------------------------------------------------------------------------ writing
 def leaf_table(df: pl.DataFrame, origin: str = "<leaf table>") -> pa.Table:
     """The leaf rows as an Arrow table of the declared schema; LookupFileError if they are not."""
-    want = leaf_schema()
-    if df.columns != want.names:
-        raise LookupFileError(f"{origin}: columns {df.columns} differ from the declared "
-                              f"{want.names}")
     try:
-        return df.to_arrow().cast(want)
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
-        raise LookupFileError(f"{origin}: cannot cast to the declared schema ({exc})") from exc
+        return tables.conform("costs", df)
+    except SchemaError as exc:
+        raise LookupFileError(f"{origin}: {exc}") from exc
 
 
 def write_lookup(table: pa.Table, parquet: Path, json_path: Path | None = None) -> None:
