@@ -547,11 +547,17 @@ def _benefit_parts(pb: dict[str, Any]) -> str:
         out += figure(svg.bar_chart(names, [float(means[k]) for k in names],
                                     "Mean simulated travel time per task", "seconds"))
         share = pb.get("share_of_oracle_improvement")
+        model = pb.get("expected_under_true_model")
+        model_share = model.get("share_of_oracle_improvement") if isinstance(model, dict) else None
         if isinstance(share, dict):
-            out += para("Share of the oracle's improvement over default costs; empty where the "
-                        "oracle did not improve on the default.")
-            out += table(["planner", "share of the oracle's improvement"],
-                         [[k, _num_or_none(v)] for k, v in sorted(share.items())])
+            out += para("Share of the oracle's improvement over default costs, in the simulator "
+                        "and for the routes' expected time under the true model (no execution "
+                        "noise); empty where the oracle did not improve on the default.")
+            out += table(["planner", "share of the oracle's improvement",
+                          "under the true model"],
+                         [[k, _num_or_none(v), _num_or_none(model_share.get(k))
+                           if isinstance(model_share, dict) else None]
+                          for k, v in sorted(share.items())])
     curve = [p for p in pb.get("learning_curve", []) if isinstance(p, dict)
              and isinstance(p.get("traces"), int | float)
              and isinstance(p.get("mean_travel_s"), int | float)]
