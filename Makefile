@@ -32,7 +32,7 @@ _ := $(shell mkdir -p $(DATA)/.stamps && find $(DATA)/raw -maxdepth 1 -name '*.m
 	-printf '%f %s %T@\n' 2>/dev/null | sort > $(RAW_LIST).new; \
 	cmp -s $(RAW_LIST).new $(RAW_LIST) && rm -f $(RAW_LIST).new || mv -f $(RAW_LIST).new $(RAW_LIST))
 
-.PHONY: all help venv data process train eval learning eval-report report loop test lint typecheck check bench \
+.PHONY: all help venv data process train eval learning eval-report report loop noise-curve test lint typecheck check bench \
 	paper noisy grid-eval clean distclean
 
 all: venv ## set up, simulate the default dataset and run the whole pipeline
@@ -100,6 +100,9 @@ $(REPORT): $(TRAINED) $(wildcard reports/recovery.json reports/learning.json rep
 
 loop: train ## ROUNDS rounds of plan -> execute -> log -> learn with PER_ROUND new runs each
 	$(SITCOST) loop --recipe $(DATASET) --rounds $(ROUNDS) --per-round $(PER_ROUND) --jobs $(JOBS)
+
+noise-curve: venv ## recovery accuracy against noise (x1, x1.5, x2, x3) -> reports/recovery.json
+	$(VENV)/bin/sitcost noise-curve --jobs $(JOBS) --out reports/recovery.json
 
 paper: venv ## the paper-scale dataset (651 exposition tours): simulate, process, train
 	@$(MAKE) --no-print-directory DATASET=paper data

@@ -228,6 +228,19 @@ def _situation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", help="which world, if the dataset has several")
 
 
+def cmd_noise_curve(args: argparse.Namespace) -> int:
+    from pipeline.datasets import load_recipe
+    from pipeline.evaluate import noise_curve
+
+    scales = tuple(float(x) for x in args.scales.split(","))
+    curve = noise_curve(Path(args.root), load_recipe(args.recipe), scales, args.traces,
+                        jobs=args.jobs)
+    if args.out:
+        _merge_into(Path(args.out), "noise_curve", curve)
+    print(_dump(curve))
+    return 0
+
+
 def _stage_options(p: argparse.ArgumentParser) -> None:
     from pipeline.traversals import Blame
 
@@ -274,6 +287,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--key", help="the dataset's key in that report (default: the data folder)")
     s.add_argument("--jobs", type=int, default=1, help="worker processes")
     s.set_defaults(fn=cmd_eval)
+
+    s = sub.add_parser("noise-curve", help="recovery accuracy against noise (scaled noise models)")
+    s.add_argument("--recipe", default="default", help="recipe whose runs to vary (default)")
+    s.add_argument("--scales", default="1,1.5,2,3", help="noise scale factors (1,1.5,2,3)")
+    s.add_argument("--traces", type=int, default=60, help="runs per scale (60)")
+    s.add_argument("--root", default=str(paths.REPO / "data"),
+                   help="where the datasets noise-<scale>/ go (data/)")
+    s.add_argument("--out", help="JSON report to add the curve to (e.g. reports/recovery.json)")
+    s.add_argument("--jobs", type=int, default=1, help="worker processes")
+    s.set_defaults(fn=cmd_noise_curve)
 
     s = sub.add_parser("train", help="fit one pruned regression tree per arc; write the lookup")
     s.add_argument("--min-events", type=int, default=25, help="arcs with fewer are left out")

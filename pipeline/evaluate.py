@@ -21,6 +21,7 @@ import polars as pl
 from pipeline import tables
 from pipeline.atomic import write_atomic
 from pipeline.catalog import ingested_traces, trace_model, trace_row
+from pipeline.datasets import Recipe
 from pipeline.manifest import read_manifest
 from pipeline.paths import DataPaths
 from pipeline.traversals import (
@@ -165,3 +166,26 @@ def evaluate_recovery(dp: DataPaths, out: Path | None = None, jobs: int = 1) -> 
     if out is not None:
         write_atomic(out, orjson.dumps(report, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS))
     return report
+
+
+def noise_curve(root: Path, recipe: Recipe, scales: tuple[float, ...], traces: int,
+                jobs: int = 1) -> list[dict[str, Any]]:
+    """Recovery accuracy against noise: the recipe's first ``traces`` runs simulated with the
+    noise model scaled by each factor (sensor false readings and dead-reckoning error), each
+    into ``root/noise-<scale>``, processed and scored."""
+    from dataclasses import replace
+
+    from pipeline.datasets import run_spec
+    from pipeline.run import Settings, process_traces, simulate_runs
+
+    out = []
+    for scale in scales:
+        dp = DataPaths(root / f"noise-{scale:g}")
+        todo = [replace(run_spec(recipe, i), noise_scale=scale) for i in range(traces)]
+        todo = [r for r in todo if not (dp.raw / f"{r.trace}.mcap").exists()]
+        simulate_runs(todo, dp.raw, jobs)
+        process_traces(dp, sorted(dp.raw.glob("*.mcap")), Settings(), jobs=jobs, progress=False)
+        report = evaluate_recovery(dp, jobs=jobs)
+        out.append({"noise_scale": scale, **{k: report[k] for k in (
+            "traces", "true_traversals", *METHODS)}})
+    return out

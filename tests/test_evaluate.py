@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import orjson
 import polars as pl
 
@@ -45,3 +47,16 @@ def test_recovery_on_real_traces(small_dataset: DataPaths) -> None:
     truth = true_events(small_dataset, trace)
     assert (truth["support"] == 1).all() and truth.height > 0
     orjson.dumps(report)  # the report is plain JSON
+
+
+def test_noise_curve_scales_the_noise_model(tmp_path: Path) -> None:
+    from pipeline.datasets import load_recipe
+    from pipeline.evaluate import noise_curve
+    from pipeline.trace import read_trace
+
+    curve = noise_curve(tmp_path, load_recipe("default"), (1.0, 3.0), traces=2)
+    assert [p["noise_scale"] for p in curve] == [1.0, 3.0]
+    assert all(p["traces"] == 2 and p["true_traversals"] > 0 for p in curve)
+    quiet = read_trace(tmp_path / "noise-1" / "raw" / "default-0000.mcap").meta.noise
+    loud = read_trace(tmp_path / "noise-3" / "raw" / "default-0000.mcap").meta.noise
+    assert loud["sensor_false"] == 3 * quiet["sensor_false"]
