@@ -37,7 +37,9 @@ from pipeline.workers import parallel_map
 if TYPE_CHECKING:
     from pipeline.simulate import RoutePlanner
 
+
 STAGES = ("ingest", "viterbi", "traversals")
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -53,12 +55,15 @@ class Settings:
                "traversals": (f"traversals/2/{self.blame.value}", ("events",))}[stage]
         return f"{own[0]}/{tables.schema_hash(*own[1])}"
 
+
 def file_key(path: Path) -> str:
     st = path.stat()
     return f"{st.st_size}:{st.st_mtime_ns}"
 
+
 def _fresh(m: Manifest | None, key: str) -> bool:
     return m is not None and m.key == key
+
 
 def _fail(dp: DataPaths, stage: str, trace: str, file: str, exc: Exception, key: str) -> Manifest:
     reason = " ".join(str(exc).split())
@@ -67,6 +72,7 @@ def _fail(dp: DataPaths, stage: str, trace: str, file: str, exc: Exception, key:
     m = Manifest(stage, trace, "rejected", reason, key=key)
     write_manifest(dp, m)
     return m
+
 
 def viterbi_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Manifest:
     """Most likely paths of one ingested trace -> its viterbi partition."""
@@ -90,6 +96,7 @@ def viterbi_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Ma
                                                 "paths": int(runs["path"].n_unique())}, key=key)
     write_manifest(dp, m)
     return m
+
 
 def traversals_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Manifest:
     """Arc-traversal events of one trace from its Viterbi paths -> its events partition."""
@@ -146,6 +153,7 @@ def process_trace(dp: DataPaths, file: Path, settings: Settings) -> list[Manifes
         m = m2
     return ran
 
+
 def _worker(args: tuple[DataPaths, Path, Settings]) -> tuple[str, list[Manifest], float]:
     dp, file, settings = args
     t0 = time.perf_counter()
@@ -154,6 +162,7 @@ def _worker(args: tuple[DataPaths, Path, Settings]) -> tuple[str, list[Manifest]
     except SitcostError as exc:  # never lose the other traces to one bad file
         ran = [Manifest("process", trace_id(file), "rejected", str(exc))]
     return trace_id(file), ran, time.perf_counter() - t0
+
 
 def process_traces(dp: DataPaths, files: Iterable[Path], settings: Settings, jobs: int = 1,
                    progress: bool = True) -> list[Manifest]:
@@ -164,6 +173,7 @@ def process_traces(dp: DataPaths, files: Iterable[Path], settings: Settings, job
     work = [(dp, f, settings) for f in todo]
     out.extend(_report(parallel_map(_worker, work, jobs), len(todo), t0, progress))
     return out
+
 
 def _report(results: Iterable[tuple[str, list[Manifest], float]], total: int, t0: float,
             progress: bool) -> list[Manifest]:
@@ -181,9 +191,9 @@ def _report(results: Iterable[tuple[str, list[Manifest], float]], total: int, t0
                 print(f"  {m.stage} {m.status}: {m.reason}", file=sys.stderr, flush=True)
     return out
 
+
 def default_jobs() -> int:
     return max(1, min(2, os.cpu_count() or 1))
-
 
 
 def _simulate_one(args: tuple[RunSpec, Path, RoutePlanner | None]) -> tuple[str, float]:
