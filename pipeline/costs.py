@@ -42,6 +42,7 @@ FEATURES = ("ct_s", "day_of_week", "speed_cm_s", "prior_arc", "goal", "year", "m
 DEFAULT_WEIGHT = 1.0
 JSON_FORMAT = "sitcost-costs/1"
 
+
 def leaf_schema() -> pa.Schema:
     """The declared Arrow schema of the leaf table (``schemas/parquet/costs.json``)."""
     return tables.schema("costs")
