@@ -142,12 +142,14 @@ def traces_row(contents: TraceContents, n: int, has_truth: bool) -> pl.DataFrame
 
 
 def display_path(path: Path, dp: DataPaths) -> str:
-    """How tables and messages name an input: relative to the data root when inside it, so that
-    the same data in two places gives the same tables."""
+    """How tables and messages name an input: relative to the data root when inside it (the same
+    data in two places gives the same tables), else absolute (the same input however it was
+    named: a relative path on one machine, an absolute one on a cluster's workers)."""
+    full = Path(path).resolve()
     try:
-        return str(Path(path).resolve().relative_to(dp.root.resolve()))
+        return str(full.relative_to(dp.root.resolve()))
     except ValueError:
-        return str(path)
+        return str(full)
 
 
 def reject_row(path: Path | str, stage: str, reason: str, partial: bool) -> pl.DataFrame:

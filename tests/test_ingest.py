@@ -176,3 +176,14 @@ def test_foreign_mcap_files_are_rejected_cleanly(folder: str, tmp_path: Path) ->
         assert local.name in reason
         reasons.add(reason.split(": ", 1)[1].split(" (")[0])
     assert reasons <= {"not a sitcost trace", "truncated", "corrupt MCAP", "CRC mismatch"}, reasons
+
+
+def test_inputs_outside_the_data_root_are_named_absolutely(small_raw: Path, tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    f = _first_trace(small_raw)
+    monkeypatch.chdir(f.parent)
+    dp = DataPaths(tmp_path / "data")
+    ingest_trace(Path(f.name), dp)  # given relative to the working directory
+    row = tables.read_partition("traces", dp.traces, f.stem).row(0, named=True)
+    assert row["file"] == str(f.resolve())
