@@ -17,7 +17,6 @@ The learning episodes use seeds from ``LEARNING_SEED0`` on, disjoint from the ev
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
@@ -42,6 +41,7 @@ from pipeline.grid.tracing import (
 )
 from pipeline.paths import DataPaths
 from pipeline.run import Settings, process_traces
+from pipeline.workers import parallel_map
 
 BLOCKAGE_SQL = paths.SQL / "grid_blockage.sql"
 PRIORS_FILE = paths.REPO / "data" / "grid" / "learned" / "priors.parquet"
@@ -96,12 +96,8 @@ def learning_traces(
                 else:
                     todo.append((m.name, s, k, planner, raw_dir))
     by_name = {m.name: m for m in maps}
-    if jobs <= 1:
-        _init(by_name)
-        made = [_record(t) for t in todo]
-    else:
-        with mp.get_context("spawn").Pool(jobs, _init, (by_name,)) as pool:
-            made = pool.map(_record, todo, chunksize=4)
+    made = list(parallel_map(_record, todo, jobs, initializer=_init, initargs=(by_name,),
+                             chunksize=4))
     return sorted([*have, *made])
 
 

@@ -9,7 +9,6 @@ planner), never on ``jobs``; the timing columns are measurements and vary betwee
 from __future__ import annotations
 
 import hashlib
-import multiprocessing as mp
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -29,6 +28,7 @@ from pipeline.grid.astar import astar, search_buffers
 from pipeline.grid.env import HORIZON, RADIUS, GridEnv, Instance, Observation
 from pipeline.grid.maps import GridMap
 from pipeline.grid.planners import Planner, make_planner
+from pipeline.workers import parallel_map
 
 SUMMARY_SQL = paths.SQL / "grid_summary.sql"
 CHUNK_SEEDS = 25  # episodes per part file: small enough to lose little on interrupt
@@ -229,14 +229,8 @@ def _results(
     chunks: list[Chunk], maps: dict[str, GridMap], horizon: int, radius: int, jobs: int
 ) -> Iterator[tuple[Chunk, list[dict[str, Any]]]]:
     planners = sorted({c.planner for c in chunks})
-    init = (maps, horizon, radius, planners)
-    if jobs <= 1:
-        _init_worker(*init)
-        yield from map(_run_chunk, chunks)
-        return
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(jobs, initializer=_init_worker, initargs=init) as pool:
-        yield from pool.imap_unordered(_run_chunk, chunks)
+    yield from parallel_map(_run_chunk, chunks, jobs, initializer=_init_worker,
+                            initargs=(maps, horizon, radius, planners), ordered=False)
 
 
 def run_protocol(

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import multiprocessing as mp
 import sys
 import time
 from collections.abc import Sequence
@@ -24,6 +23,7 @@ from pipeline.grid.env import GridEnv, Instance
 from pipeline.grid.maps import SCALED_MAPS, TEST_MAPS, GridMap, load_scaled_maps
 from pipeline.grid.observant import ObservantPlanner
 from pipeline.grid.planners import PLANNERS
+from pipeline.workers import parallel_map
 
 Config = dict[str, Any]  # parameter -> value; 'planner': the base planner (default sastar-costed)
 
@@ -86,12 +86,8 @@ def evaluate(
         raise GridMapError("tuning refuses test maps: parameters are chosen on training maps only")
     tasks = [(c, m.name, s, k) for c in configs for m in maps for s in seeds for k in ks]
     by_name = {m.name: m for m in maps}
-    if jobs <= 1:
-        _init(by_name)
-        results = [_job(t) for t in tasks]
-    else:
-        with mp.get_context("spawn").Pool(jobs, _init, (by_name,)) as pool:
-            results = pool.map(_job, tasks, chunksize=8)
+    results = list(parallel_map(_job, tasks, jobs, initializer=_init, initargs=(by_name,),
+                                chunksize=8))
     per = len(maps) * len(seeds) * len(ks)
     rows = []
     for i, c in enumerate(configs):
