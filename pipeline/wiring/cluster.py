@@ -36,7 +36,7 @@ from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import run
+from pipeline.wiring import index, run
 from pipeline.wiring.run import STAGES, Settings
 
 try:
@@ -219,8 +219,8 @@ def task_key(dp: DataPaths, file: Path, settings: Settings) -> str:
     return f"sitcost-process-{trace_id(file)}-{hashlib.sha256(what.encode()).hexdigest()[:16]}"
 
 
-def _results(futures: dict[Future[Any], Path]) -> Iterator[tuple[str, list[Manifest], float]]:
-    """(trace, manifests, seconds) per finished task, in completion order (as run._worker).
+def _results(futures: dict[Future[Any], Path]) -> Iterator[run.Result]:
+    """(trace, manifests, seconds, index row) per finished task, in completion order (as run._worker).
 
     Each result is released once fetched, so that a worker dying later does not make the
     scheduler recompute (and report as up to date) a trace that is already done.
@@ -229,7 +229,7 @@ def _results(futures: dict[Future[Any], Path]) -> Iterator[tuple[str, list[Manif
     for fut in as_completed(list(pending)):  # type: ignore[no-untyped-call]
         file = pending.pop(fut)
         try:
-            result: tuple[str, list[Manifest], float] = fut.result()
+            result: run.Result = fut.result()
         except KilledWorker as exc:
             result = (
                 trace_id(file),
@@ -242,6 +242,7 @@ def _results(futures: dict[Future[Any], Path]) -> Iterator[tuple[str, list[Manif
                     )
                 ],
                 0.0,
+                None,
             )
         fut.release()
         yield result
@@ -260,7 +261,8 @@ def process_traces_on_cluster(
     todo = [f.absolute() for f in todo]
     # the lock is held here, by the client: workers write only the traces it submits
     with data_lock(dp.root, "sitcost process --scheduler"), dask_client(scheduler) as client:
-        run.prune_vanished(dp)
+        gone = run.prune_vanished(dp)
+        rows, stale = run.check_index(dp, todo, settings, gone)
         n = check_workers(client, dp, todo)
         if progress:
             link = dashboard_link(client)
@@ -278,11 +280,13 @@ def process_traces_on_cluster(
                 pure=False,
                 retries=RETRIES,
             ): f
-            for f in todo
+            for f in stale
         }
         done: dict[str, list[Manifest]] = {}
-        run._report(_kept(_results(tasks), done), len(todo), time.perf_counter(), progress)
-        out = [m for f in todo for m in done[trace_id(f)]]
+        results = run._indexed(_kept(_results(tasks), done), rows)
+        run._report(results, len(stale), time.perf_counter(), progress)
+        index.write(dp, rows.values())
+        out = [m for f in stale for m in done[trace_id(f)]]
         run.compact_tables(dp, progress=progress, mapper=_dask_mapper(client))
     return out
 
@@ -299,9 +303,7 @@ def _dask_mapper(client: Client) -> compact.Mapper:
     return mapper
 
 
-def _kept(
-    results: Iterator[tuple[str, list[Manifest], float]], into: dict[str, list[Manifest]]
-) -> Iterator[tuple[str, list[Manifest], float]]:
+def _kept(results: Iterator[run.Result], into: dict[str, list[Manifest]]) -> Iterator[run.Result]:
     """The results, unchanged, each also stored in ``into`` by trace."""
     for r in results:
         into[r[0]] = r[1]

@@ -7,10 +7,11 @@ work. Traces are independent; they are processed in a pool of worker processes.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +38,7 @@ from pipeline.stages.traversals import (
     CellRoutes,
     runs_events,
 )
+from pipeline.wiring import index
 
 if TYPE_CHECKING:
     from pipeline.stages.simulate import RoutePlanner
@@ -211,6 +213,11 @@ def settled_events(events: pl.DataFrame, n_steps: int, tail: int) -> pl.DataFram
 
 def process_trace(dp: DataPaths, file: Path, settings: Settings) -> list[Manifest]:
     """Bring one trace's per-trace stages up to date; returns the manifests of what ran."""
+    return _process_trace(dp, file, settings)[0]
+
+
+def _process_trace(dp: DataPaths, file: Path, settings: Settings) -> tuple[list[Manifest], str]:
+    """process_trace, and the world print its later stages were keyed with ("" if none)."""
     trace = trace_id(file)
     ran: list[Manifest] = []
     key = f"{file_key(file)}|{settings.key('ingest')}"
@@ -249,14 +256,56 @@ def process_trace(dp: DataPaths, file: Path, settings: Settings) -> list[Manifes
             rerun = True
         assert m2 is not None
         m = m2
-    return ran
+    return ran, world or ""
 
 
-def _worker(args: tuple[DataPaths, Path, Settings]) -> tuple[str, list[Manifest], float]:
+def settings_keys(settings: Settings) -> str:
+    """The stages' settings keys, as the processed index records them."""
+    return "|".join(settings.key(s) for s in STAGES)
+
+
+def index_row(
+    dp: DataPaths, file: Path, settings: Settings, ran: list[Manifest], world: str
+) -> index.Row | None:
+    """The processed-index row of a trace process_trace just brought up to date, or None when
+    the trace is no fixed point (the next run must check it the slow way): a run that raised,
+    a rejection with no key (a vanished input), a world missing or altered."""
+    trace = trace_id(file)
+    if any(m.stage not in STAGES for m in ran) or file.is_dir():
+        return None  # (a rosbag2 folder's key lists its files: left to the slow path)
+    raw_key = file_key(file)
+    ms = [read_manifest(dp, s, trace) for s in STAGES]
+    first = ms[0]
+    if first is None or first.key != f"{raw_key}|{settings.key('ingest')}":
+        return None  # the file changed while it was processed
+    if any(m is not None and not m.key for m in ms):
+        return None
+    if first.usable and world in ("", "missing"):
+        return None
+    path = str(dp.worlds / f"{world}.yaml") if first.usable and world != "-" else ""
+    return index.Row(
+        trace,
+        str(file),
+        raw_key,
+        settings_keys(settings),
+        path,
+        index.stats(index.files(dp, trace, path)),
+    )
+
+
+Result = tuple[str, list[Manifest], float, index.Row | None]
+
+
+def _worker(args: tuple[DataPaths, Path, Settings]) -> Result:
+    """process_trace of one file: (trace, manifests of what ran, seconds, index row or None)."""
     dp, file, settings = args
     t0 = time.perf_counter()
+    row = None
     try:
-        ran = process_trace(dp, file, settings)
+        ran, world = _process_trace(dp, file, settings)
+        # the file went away just now: no row, the next run looks again
+        with contextlib.suppress(FileNotFoundError):
+            row = index_row(dp, file, settings, ran, world)
     except FileNotFoundError:  # removed while the run went on: nothing to do, nothing final
         ran = [Manifest("process", trace_id(file), "skipped", f"{file}: removed during the run")]
     except OSError:  # disk full, permission denied: the machine's fault, not the file's; stop
@@ -272,7 +321,7 @@ def _worker(args: tuple[DataPaths, Path, Settings]) -> tuple[str, list[Manifest]
             reject_row(display_path(file, dp), "process", reason, False),
         )
         ran = [Manifest("process", trace_id(file), "rejected", reason)]
-    return trace_id(file), ran, time.perf_counter() - t0
+    return trace_id(file), ran, time.perf_counter() - t0, row
 
 
 def unique_traces(files: Iterable[Path]) -> list[Path]:
@@ -360,11 +409,52 @@ def process_traces(
                 file=sys.stderr,
                 flush=True,
             )
+        rows, stale = check_index(dp, todo, settings, gone)
+        if progress and len(stale) < len(todo):
+            print(
+                f"{len(todo) - len(stale)} traces up to date (processed index), "
+                f"{len(stale)} to check",
+                file=sys.stderr,
+                flush=True,
+            )
         t0 = time.perf_counter()
-        work = [(dp, f, settings) for f in todo]
-        out.extend(_report(parallel_map(_worker, work, jobs), len(todo), t0, progress))
+        work = [(dp, f, settings) for f in stale]
+        results = _indexed(parallel_map(_worker, work, jobs), rows)
+        out.extend(_report(results, len(stale), t0, progress))
+        index.write(dp, rows.values())
         compact_tables(dp, jobs, progress)
     return out
+
+
+def check_index(
+    dp: DataPaths, todo: list[Path], settings: Settings, gone: Iterable[str] = ()
+) -> tuple[dict[str, index.Row], list[Path]]:
+    """(the processed index less the rows of the stale and the gone traces, the files of the
+    stale traces): those with no row, or whose raw file, settings or checked files changed."""
+    rows = index.read(dp)
+    for t in gone:
+        rows.pop(t, None)
+    keys = settings_keys(settings)
+    stale: list[Path] = []
+    for f in todo:
+        t = trace_id(f)
+        row = rows.get(t)
+        try:
+            raw_key = file_key(f) if row is not None else ""
+        except OSError:  # gone since it was listed: process_trace says so
+            raw_key = ""
+        if not index.fresh(dp, row, str(f), raw_key, keys):
+            rows.pop(t, None)
+            stale.append(f)
+    return rows, stale
+
+
+def _indexed(results: Iterable[Result], rows: dict[str, index.Row]) -> Iterator[Result]:
+    """The results, unchanged; the index rows they bring are added to ``rows``."""
+    for r in results:
+        if r[3] is not None:
+            rows[r[0]] = r[3]
+        yield r
 
 
 # ------------------------------------------------------------------------------ compaction
@@ -391,11 +481,9 @@ def compact_tables(
     return res
 
 
-def _report(
-    results: Iterable[tuple[str, list[Manifest], float]], total: int, t0: float, progress: bool
-) -> list[Manifest]:
+def _report(results: Iterable[Result], total: int, t0: float, progress: bool) -> list[Manifest]:
     out: list[Manifest] = []
-    for i, (trace, ran, _) in enumerate(results, 1):
+    for i, (trace, ran, _, _) in enumerate(results, 1):
         out.extend(ran)
         if progress:
             bad = [m for m in ran if m.status in ("rejected", "partial")]

@@ -1,0 +1,129 @@
+"""The processed index: what the per-trace stages last left for each trace, so that a run
+checks an unchanged trace by a few stats instead of reading its manifests and partitions.
+
+``<root>/manifests/processed.parquet`` (replaced atomically, whole), one row per trace that
+``run.process_trace`` left at a fixed point (a second call would do nothing): its raw file as
+given and that file's key, the three stages' settings keys, the stored world its later stages
+read, and the (size, mtime_ns, inode) of every file process_trace decides from: its three
+manifests, its partitions and that world. A trace is up to date when all of these are what the
+row says; anything else (a changed raw file or setting, a removed or altered partition, manifest
+or world, no row) sends it through process_trace, which decides as before. Traces that are no
+fixed point get no row: a rejection for a vanished input (no key), a run that raised, a trace
+whose world is missing or altered (it is retried every run, as without the index).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline.core.atomic import write_atomic
+from pipeline.core.paths import DataPaths
+from pipeline.core.tables import PART
+
+FORMAT = "1"
+# every table process_trace writes or removes for a trace (recoveries are evaluation's)
+TABLES = ("traces", "steps", "beliefs", "truth", "viterbi", "events", "rejects")
+STAGES = ("ingest", "viterbi", "traversals")
+_MISSING = (-1, -1, -1)
+_SCHEMA = pa.schema(
+    [
+        ("trace", pa.string()),
+        ("raw", pa.string()),
+        ("raw_key", pa.string()),
+        ("settings", pa.string()),
+        ("world", pa.string()),
+        ("stats", pa.binary()),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class Row:
+    trace: str
+    raw: str  # the input path as the run was given it
+    raw_key: str  # run.file_key of it
+    settings: str  # the stages' settings keys
+    world: str  # the stored world file the later stages read; "" for none
+    stats: bytes  # (size, mtime_ns, inode) of files(), packed
+
+
+def index_file(dp: DataPaths) -> Path:
+    return dp.manifests / "processed.parquet"
+
+
+def files(dp: DataPaths, trace: str, world: str) -> list[str]:
+    """The files whose state process_trace decides from, in a fixed order."""
+    root = str(dp.root)
+    out = [f"{root}/manifests/{s}/{trace}.json" for s in STAGES]
+    out += [f"{root}/{t}/trace={trace}/{PART}" for t in TABLES]
+    if world:
+        out.append(world)
+    return out
+
+
+def stats(paths: Sequence[str]) -> bytes:
+    """(size, mtime_ns, inode) of each path, packed; (-1, -1, -1) for a missing one. Another
+    fault (a folder in the way, no permission) gives (-2, ...): never equal to what was seen."""
+    vals: list[int] = []
+    for p in paths:
+        try:
+            st = os.stat(p)
+        except FileNotFoundError:
+            vals.extend(_MISSING)
+            continue
+        except OSError:
+            vals.extend((-2, -2, -2))
+            continue
+        vals.extend((st.st_size, st.st_mtime_ns, st.st_ino))
+    return struct.pack(f"<{len(vals)}q", *vals)
+
+
+def fresh(dp: DataPaths, row: Row | None, raw: str, raw_key: str, settings: str) -> bool:
+    """The trace's files are as the row saw them: process_trace would do nothing."""
+    return (
+        row is not None
+        and row.raw == raw
+        and row.settings == settings
+        and row.raw_key == raw_key
+        and row.stats == stats(files(dp, row.trace, row.world))
+    )
+
+
+def read(dp: DataPaths) -> dict[str, Row]:
+    """The index by trace; empty when there is none, or one of another format or unreadable
+    (then every trace is checked the slow way, and the index rewritten)."""
+    path = index_file(dp)
+    if not path.exists():
+        return {}
+    try:
+        pf = pq.ParquetFile(path)
+        meta = pf.schema_arrow.metadata or {}
+        if meta.get(b"sitcost_index") != FORMAT.encode():
+            return {}
+        t = pf.read()
+        if t.schema.remove_metadata() != _SCHEMA:
+            return {}
+    except (OSError, pa.ArrowException) as exc:
+        print(f"{path}: unreadable processed index, ignored ({exc})", file=sys.stderr)
+        return {}
+    cols = [t.column(name).to_pylist() for name in _SCHEMA.names]
+    return {r[0]: Row(*r) for r in zip(*cols, strict=True)}
+
+
+def write(dp: DataPaths, rows: Iterable[Row]) -> None:
+    """Replace the index with these rows (sorted by trace: the same rows, the same bytes)."""
+    ordered = sorted(rows, key=lambda r: r.trace)
+    table = pa.table(
+        {name: [getattr(r, name) for r in ordered] for name in _SCHEMA.names}, schema=_SCHEMA
+    ).replace_schema_metadata({"sitcost_index": FORMAT})
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="zstd")
+    write_atomic(index_file(dp), sink.getvalue().to_pybytes())
