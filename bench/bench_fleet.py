@@ -37,6 +37,7 @@ from pipeline.core import tables
 from pipeline.core.paths import REPO, DataPaths
 from pipeline.formats import compact, db
 from pipeline.interfaces.sql_shell import open_readonly
+from pipeline.wiring.index import index_file
 from pipeline.wiring.run import STAGES
 
 QUERIES = {
@@ -76,8 +77,6 @@ def baseline(dp: DataPaths, out: Path) -> duckdb.DuckDBPyConnection:
     """The compacted rows of every table in one Parquet file each (in the same order and row
     groups), and views over them."""
     out.mkdir(parents=True, exist_ok=True)
-    con = duckdb.connect(":memory:")
-    con.execute("set TimeZone = 'UTC'")
     for table in compact.TABLES:
         # written leaf by leaf: 100,000 traces' beliefs do not fit in memory at once; the same
         # row groups as the segments, so the comparison is of file counts alone
@@ -86,9 +85,18 @@ def baseline(dp: DataPaths, out: Path) -> duckdb.DuckDBPyConnection:
         ) as w:
             for f in compact.table_files(dp, table):
                 w.write_table(pq.read_table(f), row_group_size=compact.ROW_GROUP)
-        con.sql(
-            "select * from read_parquet($f)", params={"f": str(out / f"{table}.parquet")}
-        ).create_view(table)
+    return baseline_views(out)
+
+
+def baseline_views(folder: Path) -> duckdb.DuckDBPyConnection:
+    """Views over the single files, and the views over the tables that db.connect adds."""
+    con = duckdb.connect(":memory:")
+    con.execute("set TimeZone = 'UTC'")
+    for table in compact.TABLES:
+        f = str(folder / f"{table}.parquet")
+        con.sql("select * from read_parquet($f)", params={"f": f}).create_view(table)
+    for name in db.STAGING:
+        con.sql(db.sql_text(name)).create_view(name)
     return con
 
 
@@ -133,19 +141,29 @@ def disk(folder: Path) -> tuple[int, int]:
     return size, count
 
 
-def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int) -> None:
+def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int, cached: bool) -> None:
     root = tmp / f"fleet-{n}"
-    t0 = time.perf_counter()
-    dp = build(source, root, n)
-    t_build = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = compact.compact(dp)
-    t_compact = time.perf_counter() - t0
-    print(
-        f"\n== {n} traces: built in {t_build:.1f} s, first (full) compaction {t_compact:.1f} s, "
-        f"{res.leaves_written} leaves"
-    )
-    base = timed_queries(baseline(dp, tmp / f"single-{n}"))
+    single = tmp / f"single-{n}"
+    built = root / ".bench-built"
+    dp = DataPaths(root)
+    if cached and built.exists():
+        print(f"\n== {n} traces: reused the dataset built and compacted in {built.read_text()}")
+        con = baseline_views(single)
+    else:
+        shutil.rmtree(root, ignore_errors=True)
+        t0 = time.perf_counter()
+        dp = build(source, root, n)
+        t_build = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = compact.compact(dp)
+        t_compact = time.perf_counter() - t0
+        print(
+            f"\n== {n} traces: built in {t_build:.1f} s, first (full) compaction "
+            f"{t_compact:.1f} s, {res.leaves_written} leaves"
+        )
+        con = baseline(dp, single)
+        built.write_text(f"{t_build:.1f} s (build) and {t_compact:.1f} s (first compaction)")
+    base = timed_queries(con)
     ours = timed_queries(db.connect(dp))
     staged = timed_queries(db.connect(dp, "staging")) if n <= staging_max else {}
     for name in base:
@@ -157,28 +175,35 @@ def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int) -> None:
             f"({ours[name] / base[name]:5.2f}x){extra}"
         )
     t_open = best_of(lambda: open_readonly(dp).sql("select 1").fetchall())
-    t_open_base = best_of(lambda: baseline_open(tmp / f"single-{n}"))
+    t_open_base = best_of(lambda: baseline_open(single))
     print(
         f"  {'open the SQL shell':18} single file {t_open_base:8.4f} s  compacted "
         f"{t_open:8.4f} s ({t_open / t_open_base:5.2f}x)"
     )
-    t_first, c_first = make(root, "process")  # checks every manifest once; then stamps
+    (root / ".stamps" / "processed").unlink(missing_ok=True)  # make runs sitcost process
+    fresh = not index_file(dp).exists()
+    t_first, c_first = make(root, "process")
     t_noop, c_noop = min(make(root, "process") for _ in range(2))
     print(
-        f"  make process: first {t_first:.1f} s wall / {c_first:.1f} s CPU (every manifest "
-        f"read), no-op {t_noop:.2f} s wall / {c_noop:.2f} s CPU"
+        f"  make process: first {t_first:.1f} s wall / {c_first:.1f} s CPU "
+        f"({'every manifest read, the processed index written' if fresh else 'from the index'})"
+        f", no-op {t_noop:.2f} s wall / {c_noop:.2f} s CPU"
     )
     src = sorted(source.raw.glob("*.mcap"))[0]
     # a copy (a new file with its own mtime) whose id falls inside a full leaf: the leaf's
     # traces are rewritten, as for the worst case of a fleet's new trace
-    new = f"syn-{n // 2:06d}b"
-    shutil.copy(src, root / "raw" / f"{new}.mcap")
+    new = root / "raw" / f"syn-{n // 2:06d}b.mcap"
+    shutil.copy(src, new)
     t_add, c_add = make(root, "process")
-    assert new in compact.traces(dp)
+    assert new.stem in compact.traces(dp)
     print(
         f"  add one trace (make process: stages + compaction): {t_add:.1f} s wall / "
         f"{c_add:.1f} s CPU"
     )
+    new.unlink()  # and back to the dataset as built, for the next run
+    t_rm, c_rm = make(root, "process")
+    assert new.stem not in compact.traces(dp)
+    print(f"  remove it again (make process): {t_rm:.1f} s wall / {c_rm:.1f} s CPU")
     c_size, c_files = disk(dp.compact)
     s_size = s_files = 0
     for table in compact.TABLES:
@@ -189,16 +214,13 @@ def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int) -> None:
         f"  disk: compacted {c_size / 2**20:.1f} MiB in {c_files} files, staging "
         f"{s_size / 2**20:.1f} MiB in {s_files} files ({c_size / s_size:.2f}x)"
     )
-    shutil.rmtree(root)
-    shutil.rmtree(tmp / f"single-{n}")
+    if not cached:
+        shutil.rmtree(root)
+        shutil.rmtree(single)
 
 
 def baseline_open(folder: Path) -> None:
-    con = duckdb.connect(":memory:")
-    for table in compact.TABLES:
-        f = str(folder / f"{table}.parquet")
-        con.sql("select * from read_parquet($f)", params={"f": f}).create_view(table)
-    con.sql("select 1").fetchall()
+    baseline_views(folder).sql("select 1").fetchall()
 
 
 def main() -> int:
@@ -207,15 +229,25 @@ def main() -> int:
     ap.add_argument("--sizes", default="1000,10000,100000")
     ap.add_argument("--staging-max", type=int, default=10000)
     ap.add_argument("--tmp", default=str(REPO / "data"), help="where the datasets go (same fs)")
+    ap.add_argument(
+        "--cache",
+        help="keep the datasets (and their baselines) in this folder and reuse them next time",
+    )
     args = ap.parse_args()
     source = DataPaths(Path(args.source))
     if not (source.traces.is_dir() and source.raw.is_dir()):
         print(f"{source.root}: not a processed dataset; run `make data process` first")
         return 1
     print(machine())
+    sizes = [int(x) for x in args.sizes.split(",")]
+    if args.cache:
+        Path(args.cache).mkdir(parents=True, exist_ok=True)
+        for n in sizes:
+            run_size(source, Path(args.cache), n, args.staging_max, cached=True)
+        return 0
     with tempfile.TemporaryDirectory(dir=args.tmp, prefix="bench-fleet-") as tmp:
-        for n in (int(x) for x in args.sizes.split(",")):
-            run_size(source, Path(tmp), n, args.staging_max)
+        for n in sizes:
+            run_size(source, Path(tmp), n, args.staging_max, cached=False)
     return 0
 
 

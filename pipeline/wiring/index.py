@@ -2,8 +2,8 @@
 checks an unchanged trace by a few stats instead of reading its manifests and partitions.
 
 ``<root>/manifests/processed.parquet`` (replaced atomically, whole), one row per trace that
-``run.process_trace`` left at a fixed point (a second call would do nothing): its raw file as
-given and that file's key, the three stages' settings keys, the stored world its later stages
+``run.process_trace`` left at a fixed point (a second call would do nothing): its raw file's
+absolute path and key, the three stages' settings keys, the stored world its later stages
 read, and the (size, mtime_ns, inode) of every file process_trace decides from: its three
 manifests, its partitions and that world. A trace is up to date when all of these are what the
 row says; anything else (a changed raw file or setting, a removed or altered partition, manifest
@@ -48,7 +48,7 @@ _SCHEMA = pa.schema(
 @dataclass(frozen=True)
 class Row:
     trace: str
-    raw: str  # the input path as the run was given it
+    raw: str  # the input file's absolute path
     raw_key: str  # run.file_key of it
     settings: str  # the stages' settings keys
     world: str  # the stored world file the later stages read; "" for none

@@ -285,7 +285,7 @@ def index_row(
     path = str(dp.worlds / f"{world}.yaml") if first.usable and world != "-" else ""
     return index.Row(
         trace,
-        str(file),
+        os.path.abspath(file),
         raw_key,
         settings_keys(settings),
         path,
@@ -443,7 +443,7 @@ def check_index(
             raw_key = file_key(f) if row is not None else ""
         except OSError:  # gone since it was listed: process_trace says so
             raw_key = ""
-        if not index.fresh(dp, row, str(f), raw_key, keys):
+        if not index.fresh(dp, row, os.path.abspath(f), raw_key, keys):
             rows.pop(t, None)
             stale.append(f)
     return rows, stale
