@@ -202,8 +202,9 @@ def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
     return len(client.scheduler_info(n_workers=-1)["workers"])
 
 
-def task_key(dp: DataPaths, file: Path, settings: Settings) -> str:
-    """A trace's task key: its data root, file, file version and the stages' settings.
+def task_key(dp: DataPaths, file: Path, settings: Settings, force: bool = False) -> str:
+    """A trace's task key: its data root, file, file version, the stages' settings and whether
+    they all run again (``force``).
 
     The same work submitted twice (a second client, a retry) gets the same key, so the
     scheduler runs it once; a changed file or setting gets a new key.
@@ -214,6 +215,7 @@ def task_key(dp: DataPaths, file: Path, settings: Settings) -> str:
             str(file.resolve()),
             run.file_key(file),
             *(settings.key(s) for s in STAGES),
+            *(["force"] if force else []),
         ]
     )
     return f"sitcost-process-{trace_id(file)}-{hashlib.sha256(what.encode()).hexdigest()[:16]}"
@@ -262,7 +264,7 @@ def process_traces_on_cluster(
     # the lock is held here, by the client: workers write only the traces it submits
     with data_lock(dp.root, "sitcost process --scheduler"), dask_client(scheduler) as client:
         gone = run.prune_vanished(dp)
-        rows, stale = run.check_index(dp, todo, settings, gone)
+        rows, stale, redo = run.check_index(dp, todo, settings, gone)
         n = check_workers(client, dp, todo)
         if progress:
             link = dashboard_link(client)
@@ -275,8 +277,8 @@ def process_traces_on_cluster(
         tasks = {
             client.submit(
                 run._worker,
-                (dp, f, settings),
-                key=task_key(dp, f, settings),
+                (dp, f, settings, f in redo),
+                key=task_key(dp, f, settings, f in redo),
                 pure=False,
                 retries=RETRIES,
             ): f

@@ -7,7 +7,8 @@ absolute path and key, the three stages' settings keys, the stored world its lat
 read, and the (size, mtime_ns, inode) of every file process_trace decides from: its three
 manifests, its partitions and that world. A trace is up to date when all of these are what the
 row says; anything else (a changed raw file or setting, a removed or altered partition, manifest
-or world, no row) sends it through process_trace, which decides as before. Traces that are no
+or world, no row) sends it through process_trace, which decides as before; a manifest or
+partition rewritten by anything but its stages makes them all run again. Traces that are no
 fixed point get no row: a rejection for a vanished input (no key), a run that raised, a trace
 whose world is missing or altered (it is retried every run, as without the index).
 """
@@ -86,15 +87,25 @@ def stats(paths: Sequence[str]) -> bytes:
     return struct.pack(f"<{len(vals)}q", *vals)
 
 
-def fresh(dp: DataPaths, row: Row | None, raw: str, raw_key: str, settings: str) -> bool:
-    """The trace's files are as the row saw them: process_trace would do nothing."""
-    return (
-        row is not None
-        and row.raw == raw
-        and row.settings == settings
-        and row.raw_key == raw_key
-        and row.stats == stats(files(dp, row.trace, row.world))
-    )
+FRESH, CHECK, REDO = "fresh", "check", "redo"
+
+
+def verdict(dp: DataPaths, row: Row | None, raw: str, raw_key: str, settings: str) -> str:
+    """FRESH: the trace's files are as the row saw them (process_trace would do nothing).
+    REDO: one of its manifests or partitions is there, as it was, but with another size or
+    mtime: written by something other than its stages, so they all run again (process_trace
+    alone checks only that they are there). CHECK: anything else; process_trace decides."""
+    if row is None or row.raw != raw:
+        return CHECK
+    now = stats(files(dp, row.trace, row.world))
+    if row.stats == now:
+        return FRESH if row.settings == settings and row.raw_key == raw_key else CHECK
+    n = 3 * (len(STAGES) + len(TABLES))  # the trace's own files, before the world's
+    was, got = struct.unpack(f"<{n}q", row.stats[: 8 * n]), struct.unpack(f"<{n}q", now[: 8 * n])
+    for i in range(0, n, 3):
+        if min(was[i], got[i]) >= 0 and was[i : i + 2] != got[i : i + 2]:
+            return REDO
+    return CHECK
 
 
 def read(dp: DataPaths) -> dict[str, Row]:

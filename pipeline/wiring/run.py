@@ -211,19 +211,24 @@ def settled_events(events: pl.DataFrame, n_steps: int, tail: int) -> pl.DataFram
     return kept.with_columns(pl.int_range(pl.len()).cast(events["event"].dtype).alias("event"))
 
 
-def process_trace(dp: DataPaths, file: Path, settings: Settings) -> list[Manifest]:
-    """Bring one trace's per-trace stages up to date; returns the manifests of what ran."""
-    return _process_trace(dp, file, settings)[0]
+def process_trace(
+    dp: DataPaths, file: Path, settings: Settings, force: bool = False
+) -> list[Manifest]:
+    """Bring one trace's per-trace stages up to date (``force``: run them all); returns the
+    manifests of what ran."""
+    return _process_trace(dp, file, settings, force)[0]
 
 
-def _process_trace(dp: DataPaths, file: Path, settings: Settings) -> tuple[list[Manifest], str]:
+def _process_trace(
+    dp: DataPaths, file: Path, settings: Settings, force: bool = False
+) -> tuple[list[Manifest], str]:
     """process_trace, and the world print its later stages were keyed with ("" if none)."""
     trace = trace_id(file)
     ran: list[Manifest] = []
     key = f"{file_key(file)}|{settings.key('ingest')}"
     m = read_manifest(dp, "ingest", trace)
     # a stage reruns when its key changed, its outputs are gone, or a stage before it reran
-    rerun = not (_fresh(m, key) and m is not None and _outputs_present(dp, m))
+    rerun = force or not (_fresh(m, key) and m is not None and _outputs_present(dp, m))
     world = world_print(dp, trace) if not rerun and m is not None and m.usable else ""
     if rerun or world in (None, "missing"):  # a removed or altered world: restore it
         m = ingest_trace(file, dp, settings.max_inflate)
@@ -296,13 +301,17 @@ def index_row(
 Result = tuple[str, list[Manifest], float, index.Row | None]
 
 
-def _worker(args: tuple[DataPaths, Path, Settings]) -> Result:
-    """process_trace of one file: (trace, manifests of what ran, seconds, index row or None)."""
-    dp, file, settings = args
+Work = tuple[DataPaths, Path, Settings, bool]
+
+
+def _worker(args: Work) -> Result:
+    """process_trace of one file (forced or not): (trace, manifests of what ran, seconds, index
+    row or None)."""
+    dp, file, settings, force = args
     t0 = time.perf_counter()
     row = None
     try:
-        ran, world = _process_trace(dp, file, settings)
+        ran, world = _process_trace(dp, file, settings, force)
         # the file went away just now: no row, the next run looks again
         with contextlib.suppress(FileNotFoundError):
             row = index_row(dp, file, settings, ran, world)
@@ -409,7 +418,7 @@ def process_traces(
                 file=sys.stderr,
                 flush=True,
             )
-        rows, stale = check_index(dp, todo, settings, gone)
+        rows, stale, redo = check_index(dp, todo, settings, gone)
         if progress and len(stale) < len(todo):
             print(
                 f"{len(todo) - len(stale)} traces up to date (processed index), "
@@ -418,7 +427,7 @@ def process_traces(
                 flush=True,
             )
         t0 = time.perf_counter()
-        work = [(dp, f, settings) for f in stale]
+        work = [(dp, f, settings, f in redo) for f in stale]
         results = _indexed(parallel_map(_worker, work, jobs), rows)
         out.extend(_report(results, len(stale), t0, progress))
         index.write(dp, rows.values())
@@ -428,14 +437,16 @@ def process_traces(
 
 def check_index(
     dp: DataPaths, todo: list[Path], settings: Settings, gone: Iterable[str] = ()
-) -> tuple[dict[str, index.Row], list[Path]]:
+) -> tuple[dict[str, index.Row], list[Path], set[Path]]:
     """(the processed index less the rows of the stale and the gone traces, the files of the
-    stale traces): those with no row, or whose raw file, settings or checked files changed."""
+    stale traces, those of them whose stages must all run again): stale are those with no
+    row, or whose raw file, settings or checked files changed (index.verdict)."""
     rows = index.read(dp)
     for t in gone:
         rows.pop(t, None)
     keys = settings_keys(settings)
     stale: list[Path] = []
+    redo: set[Path] = set()
     for f in todo:
         t = trace_id(f)
         row = rows.get(t)
@@ -443,10 +454,13 @@ def check_index(
             raw_key = file_key(f) if row is not None else ""
         except OSError:  # gone since it was listed: process_trace says so
             raw_key = ""
-        if not index.fresh(dp, row, os.path.abspath(f), raw_key, keys):
+        got = index.verdict(dp, row, os.path.abspath(f), raw_key, keys)
+        if got != index.FRESH:
             rows.pop(t, None)
             stale.append(f)
-    return rows, stale
+        if got == index.REDO:
+            redo.add(f)
+    return rows, stale, redo
 
 
 def _indexed(results: Iterable[Result], rows: dict[str, index.Row]) -> Iterator[Result]:
