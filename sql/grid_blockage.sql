@@ -1,24 +1,24 @@
 -- Per-cell blockage seen in ingested grid traces, one row per (map, k, row, col).
--- $steps, $beliefs: globs of the Hive-partitioned steps and beliefs tables of a data root.
+-- Reads the steps and beliefs views of a data root (pipeline.formats.db.connect: the compacted layer).
 -- map_sizes (name, height, width) is a table the caller registers: a grid belief state is the
 -- agent's cell row * width + col, and each step's window (rows of . and # joined by '/') is
 -- centred on it. seen: observations of the cell; blocked: of those, how many saw it blocked;
 -- traces: how many traces saw it.
 
-with steps as (
+with grid_steps as (
     select
         trace,
         step,
         replace("window", '/', '') as cells,
         json_extract_string(extra, '$.map') as map,
         cast(json_extract(extra, '$.K') as integer) as k
-    from read_parquet($steps, hive_partitioning = true)
+    from steps
     where "window" is not null
 ),
 
 poses as (
     select trace, step, state
-    from read_parquet($beliefs, hive_partitioning = true)
+    from beliefs
     where prob = 1.0
 ),
 
@@ -33,7 +33,7 @@ observations as (
         p.state // m.width as r,
         p.state % m.width as c,
         cast(round(sqrt(length(s.cells))) as integer) as side
-    from steps as s
+    from grid_steps as s
     inner join poses as p on s.trace = p.trace and s.step = p.step
     inner join map_sizes as m on s.map = m.name
 ),

@@ -21,7 +21,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import duckdb
 import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -31,6 +30,7 @@ from pipeline.core.atomic import replacing
 from pipeline.core.errors import SitcostError
 from pipeline.core.paths import DataPaths
 from pipeline.core.workers import parallel_map
+from pipeline.formats import db
 from pipeline.grid.costed import PRIOR_NONE, PRIOR_WALL
 from pipeline.grid.env import Instance
 from pipeline.grid.maps import GridMap
@@ -92,21 +92,16 @@ def learning_traces(
 
 
 def blockage_counts(dp: DataPaths, maps: Sequence[GridMap]) -> pl.DataFrame:
-    """``sql/grid_blockage.sql`` over the steps and beliefs of data root ``dp``."""
+    """``sql/grid_blockage.sql`` over the steps and beliefs views of data root ``dp``."""
     sizes = pa.table({
         "name": [m.name for m in maps],
         "height": [m.shape[0] for m in maps],
         "width": [m.shape[1] for m in maps],
     })  # fmt: skip
-    con = duckdb.connect()
+    con = db.connect(dp)  # the compacted layer, as every other reader
     try:
         con.register("map_sizes", sizes)
-        rel = con.sql(
-            BLOCKAGE_SQL.read_text(encoding="utf-8"),
-            params={"steps": str(dp.steps / "*" / "*.parquet"),
-                    "beliefs": str(dp.beliefs / "*" / "*.parquet")},
-        )  # fmt: skip
-        counts: pl.DataFrame = rel.pl()
+        counts: pl.DataFrame = con.sql(BLOCKAGE_SQL.read_text(encoding="utf-8")).pl()
         return counts
     finally:
         con.close()
