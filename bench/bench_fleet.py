@@ -1,8 +1,8 @@
 """Fleet-scale tables (issue 16): the compacted layer against one Parquet file per table.
 
 Builds synthetic datasets of N traces from a processed dataset's real partitions: every staging
-partition, raw file and manifest of trace ``syn-<i>`` is a hard link to those of source trace
-``i mod S`` (the traces row is rewritten so that it names its own raw file), then compacts them.
+partition and raw file of trace ``syn-<i>`` is a hard link to those of source trace ``i mod S``
+(its traces row and manifests are written anew: they name its file and id), then compacts them.
 For each N it times, in the same run, on the compacted layer (db.connect), on the staging layer
 (only up to --staging-max traces: it opens every partition) and on the baseline (the same rows,
 one Parquet file per table):
@@ -17,6 +17,7 @@ Run: ``python bench/bench_fleet.py --sizes 1000,10000 [--source data/default]`` 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import resource
 import shutil
@@ -34,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import best_of, machine
 
 from pipeline.core import tables
+from pipeline.core.manifest import Manifest, read_manifest, write_manifest
 from pipeline.core.paths import REPO, DataPaths
 from pipeline.formats import compact, db
 from pipeline.interfaces.sql_shell import open_readonly
@@ -48,10 +50,15 @@ QUERIES = {
 
 
 def build(source: DataPaths, root: Path, n: int) -> DataPaths:
-    """N synthetic traces hard-linked from the source's partitions, raw files and manifests."""
+    """N synthetic traces hard-linked from the source's partitions and raw files, with their own
+    traces rows and manifests (naming their raw file and id)."""
     dp = DataPaths(root)
     srcs = sorted(p.name.removeprefix("trace=") for p in source.traces.glob("trace=*"))
     rows = {s: pq.read_table(tables.partition_file(source.traces, s)) for s in srcs}
+    manifests: dict[tuple[str, str], Manifest | None] = {}
+    dp.worlds.mkdir(parents=True, exist_ok=True)
+    for w in source.worlds.glob("*.yaml"):  # the stored worlds the later stages read
+        os.link(w, dp.worlds / w.name)
     for i in range(n):
         src, trace = srcs[i % len(srcs)], f"syn-{i:06d}"
         for table in compact.TABLES:
@@ -66,10 +73,10 @@ def build(source: DataPaths, root: Path, n: int) -> DataPaths:
         pq.write_table(row, out, compression="zstd")
         dp.raw.mkdir(parents=True, exist_ok=True)
         os.link(source.raw / f"{src}.mcap", dp.raw / f"{trace}.mcap")
-        for stage in STAGES:
-            m = dp.manifest(stage, trace)
-            m.parent.mkdir(parents=True, exist_ok=True)
-            os.link(source.manifest(stage, src), m)
+        for stage in STAGES:  # its own manifests: a manifest names its trace
+            m = manifests.setdefault((stage, src), read_manifest(source, stage, src))
+            assert m is not None, f"{src}: no {stage} manifest"
+            write_manifest(dp, dataclasses.replace(m, trace=trace))
     return dp
 
 
