@@ -40,7 +40,7 @@ from pipeline.core.paths import REPO, DataPaths
 from pipeline.formats import compact, db
 from pipeline.interfaces.sql_shell import open_readonly
 from pipeline.wiring.index import index_file
-from pipeline.wiring.run import STAGES
+from pipeline.wiring.run import STAGES, local_mapper
 
 QUERIES = {
     "events group-by": "select arc, count(*) as n, avg(weight) as w from events group by arc",
@@ -148,7 +148,9 @@ def disk(folder: Path) -> tuple[int, int]:
     return size, count
 
 
-def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int, cached: bool) -> None:
+def run_size(
+    source: DataPaths, tmp: Path, n: int, staging_max: int, cached: bool, jobs: int
+) -> None:
     root = tmp / f"fleet-{n}"
     single = tmp / f"single-{n}"
     built = root / ".bench-built"
@@ -162,11 +164,11 @@ def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int, cached: boo
         dp = build(source, root, n)
         t_build = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = compact.compact(dp)
+        res = compact.compact(dp, mapper=local_mapper(jobs))
         t_compact = time.perf_counter() - t0
         print(
             f"\n== {n} traces: built in {t_build:.1f} s, first (full) compaction "
-            f"{t_compact:.1f} s, {res.leaves_written} leaves"
+            f"{t_compact:.1f} s on {jobs} processes, {res.leaves_written} leaves"
         )
         con = baseline(dp, single)
         built.write_text(f"{t_build:.1f} s (build) and {t_compact:.1f} s (first compaction)")
@@ -236,6 +238,7 @@ def main() -> int:
     ap.add_argument("--sizes", default="1000,10000,100000")
     ap.add_argument("--staging-max", type=int, default=10000)
     ap.add_argument("--tmp", default=str(REPO / "data"), help="where the datasets go (same fs)")
+    ap.add_argument("--jobs", type=int, default=1, help="processes of the first compaction")
     ap.add_argument(
         "--cache",
         help="keep the datasets (and their baselines) in this folder and reuse them next time",
@@ -250,11 +253,11 @@ def main() -> int:
     if args.cache:
         Path(args.cache).mkdir(parents=True, exist_ok=True)
         for n in sizes:
-            run_size(source, Path(args.cache), n, args.staging_max, cached=True)
+            run_size(source, Path(args.cache), n, args.staging_max, True, args.jobs)
         return 0
     with tempfile.TemporaryDirectory(dir=args.tmp, prefix="bench-fleet-") as tmp:
         for n in sizes:
-            run_size(source, Path(tmp), n, args.staging_max, cached=False)
+            run_size(source, Path(tmp), n, args.staging_max, False, args.jobs)
     return 0
 
 
