@@ -234,7 +234,10 @@ def write_segment(task: SegmentTask) -> tuple[str, int] | None:
     parts: list[pa.Table] = []
     keep = pa.array(task.keep, pa.string())
     for rel in task.old:
-        got = pq.read_table(dp.compact / rel, filters=pc.field("trace").isin(keep))
+        got = pq.read_table(dp.compact / rel)
+        mask = pc.is_in(got["trace"], value_set=keep)
+        if not pc.all(mask).as_py():  # (adding a trace to a leaf keeps all its old rows)
+            got = got.filter(mask)
         parts.append(got.cast(segment_schema(task.table)))
     staged = [tables.partition_file(dp.root / task.table, t) for t in task.fresh]
     staged = [f for f in staged if f.exists()]
@@ -243,8 +246,7 @@ def write_segment(task: SegmentTask) -> tuple[str, int] | None:
     parts = [p for p in parts if p.num_rows]
     if not parts:
         return None
-    whole = pa.concat_tables(parts)
-    whole = whole.take(pc.sort_indices(whole, [("trace", "ascending")]))  # stable
+    whole = _by_trace(parts, pa.array(sorted({*task.keep, *task.fresh}), pa.string()))
     sink = pa.BufferOutputStream()
     # No ARROW:schema footer: its list child names depend on who read the rows (pyarrow or
     # DuckDB), and the Parquet logical types already say all (int8, UTC timestamps).
@@ -260,6 +262,24 @@ def write_segment(task: SegmentTask) -> tuple[str, int] | None:
     if not (dp.compact / rel).exists():
         write_atomic(dp.compact / rel, data)
     return rel, whole.num_rows
+
+
+def _by_trace(parts: list[pa.Table], ids: pa.Array) -> pa.Table:
+    """The parts' rows stably sorted by trace (``ids``: every trace, sorted). A trace's rows are
+    in one part; when each part is sorted already (old segments are; staging rows come in the
+    sorted order of their files) its runs of one trace are merged as slices, with no sort."""
+    runs: list[tuple[int, int, int, int]] = []  # (rank of the trace, part, offset, length)
+    for k, part in enumerate(parts):
+        rank = pc.index_in(part["trace"], value_set=ids).to_numpy(zero_copy_only=False)
+        if len(rank) > 1 and bool((rank[1:] < rank[:-1]).any()):
+            whole = pa.concat_tables(parts)  # not sorted: sort on the ranks (stable)
+            r = pc.index_in(whole["trace"], value_set=ids)
+            return whole.take(pc.sort_indices(pa.table({"r": r}), [("r", "ascending")]))
+        starts = [0, *(i + 1 for i in (rank[1:] != rank[:-1]).nonzero()[0].tolist())]
+        ends = [*starts[1:], len(rank)]
+        runs += [(int(rank[a]), k, a, b - a) for a, b in zip(starts, ends, strict=True)]
+    runs.sort()
+    return pa.concat_tables([parts[k].slice(a, n) for _, k, a, n in runs])
 
 
 def _write_index(dp: DataPaths, members: Sequence[str]) -> str:
