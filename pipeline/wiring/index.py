@@ -29,9 +29,9 @@ from pipeline.core.atomic import write_atomic
 from pipeline.core.paths import DataPaths
 from pipeline.core.tables import PART
 
-FORMAT = "1"
-# every table process_trace writes or removes for a trace (recoveries are evaluation's)
-TABLES = ("traces", "steps", "beliefs", "truth", "viterbi", "events", "rejects")
+FORMAT = "2"
+# the partitions process_trace decides from (run._OUTPUTS: it reruns a stage whose are gone)
+TABLES = ("traces", "steps", "beliefs", "viterbi", "events")
 STAGES = ("ingest", "viterbi", "traversals")
 _MISSING = (-1, -1, -1)
 _SCHEMA = pa.schema(

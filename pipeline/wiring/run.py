@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -73,13 +74,13 @@ class Settings:
 
 
 def file_key(path: Path) -> str:
-    if path.is_dir():  # a rosbag2 folder: every file in it
+    st = path.stat()  # one stat: a run checks every raw file with it
+    if stat.S_ISDIR(st.st_mode):  # a rosbag2 folder: every file in it
         return ",".join(
             f"{p.name}:{p.stat().st_size}:{p.stat().st_mtime_ns}"
             for p in sorted(path.iterdir())
             if p.is_file()
         )
-    st = path.stat()
     return f"{st.st_size}:{st.st_mtime_ns}"
 
 

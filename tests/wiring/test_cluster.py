@@ -23,7 +23,7 @@ from pipeline.core.errors import ClusterError
 from pipeline.core.manifest import Manifest, read_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.stages import train
-from pipeline.wiring import cluster
+from pipeline.wiring import cluster, index, run
 from pipeline.wiring.run import STAGES, Settings, process_traces
 from tests import lobby_events as le
 
@@ -44,11 +44,13 @@ def address() -> Iterator[str]:
 
 
 def output_files(root: Path) -> dict[str, bytes]:
-    """Every file under a data root by relative path, temporary files left out."""
+    """Every file under a data root by relative path, temporary files and the processed index
+    (paths and inodes of this root's files) left out."""
+    skip = index.index_file(DataPaths(root))
     return {
         str(p.relative_to(root)): p.read_bytes()
         for p in sorted(root.rglob("*"))
-        if p.is_file() and not p.name.endswith(".tmp")
+        if p.is_file() and not p.name.endswith(".tmp") and p != skip
     }
 
 
@@ -76,6 +78,11 @@ def test_cluster_run_writes_the_same_bytes(
     }
     assert output_files(dp.root) == want
     assert ran == ran_one
+    # the workers' index rows: every trace, up to date on the next run
+    rows = {t: (r.raw, r.raw_key, r.settings) for t, r in index.read(dp).items()}
+    assert rows == {t: (r.raw, r.raw_key, r.settings) for t, r in index.read(one).items()}
+    assert sorted(rows) == [f.stem for f in files]
+    assert run.check_index(dp, files, Settings())[1] == []
     err = capsys.readouterr().err
     assert f"dask: {address}, 2 workers, {len(files)} traces" in err
     assert f"[{len(files)}/{len(files)}]" in err
