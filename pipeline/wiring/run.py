@@ -2,7 +2,9 @@
 
 Each stage of each trace runs only when its manifest is missing or its key (a fingerprint of its
 input and settings) has changed, so a second run does nothing and a new trace costs only its own
-work. Traces are independent; they are processed in a pool of worker processes.
+work. Traces are independent; they are processed in a pool of worker processes. A run first
+checks each trace against the processed index (pipeline.wiring.index: a few stats per trace)
+and sends only the traces whose files changed to the workers.
 """
 
 from __future__ import annotations
