@@ -28,7 +28,7 @@ from pipeline.core import tables
 from pipeline.core.errors import SchemaError, SitcostError, TraceError, UsageError
 from pipeline.core.lock import data_lock
 from pipeline.core.manifest import Manifest, read_manifest, write_manifest
-from pipeline.core.paths import DataPaths
+from pipeline.core.paths import DataPaths, safe_trace_id
 from pipeline.core.workers import parallel_map
 from pipeline.formats import compact
 from pipeline.formats.catalog import stored_world, trace_model, trace_row, trace_zone
@@ -339,16 +339,23 @@ def _worker(args: Work) -> Result:
 def unique_traces(files: Iterable[Path]) -> list[Path]:
     """The files, sorted, each once; UsageError when two of them give one trace id (their
     outputs would overwrite each other's)."""
-    todo = sorted(set(files))
+    todo = sorted(set(files), key=_order)
     seen: dict[str, Path] = {}
     for f in todo:
-        other = seen.setdefault(trace_id(f), f)
+        t = safe_trace_id(f.name if f.is_dir() else f.stem)  # trace_id(f) less a Path parse
+        other = seen.setdefault(t, f)
         if other != f and other.resolve() != f.resolve():
             raise UsageError(
-                f"{other} and {f} both give trace id {trace_id(f)!r}: rename one "
+                f"{other} and {f} both give trace id {t!r}: rename one "
                 "(their outputs would overwrite each other's)"
             )
-    return sorted({trace_id(f): f for f in todo}.values())
+    return sorted(seen.values(), key=_order)
+
+
+def _order(p: Path) -> list[str]:
+    """Path order (its parts compared in turn) as a key: sorting 100,000 paths by their own
+    comparison, or by ``parts``, costs seconds."""
+    return str(p).split(os.sep)
 
 
 def _sources(dp: DataPaths) -> dict[str, Path | None]:
@@ -451,13 +458,19 @@ def check_index(
     stale: list[Path] = []
     redo: set[Path] = set()
     for f in todo:
-        t = trace_id(f)
-        row = rows.get(t)
         try:
-            raw_key = file_key(f) if row is not None else ""
+            st = os.stat(f)  # one stat gives both the id and the key of an .mcap file
         except OSError:  # gone since it was listed: process_trace says so
-            raw_key = ""
-        got = index.verdict(dp, row, os.path.abspath(f), raw_key, keys)
+            rows.pop(safe_trace_id(f.stem), None)
+            stale.append(f)
+            continue
+        if stat.S_ISDIR(st.st_mode):  # a rosbag2 folder: no row (index_row)
+            rows.pop(trace_id(f), None)
+            stale.append(f)
+            continue
+        t = safe_trace_id(f.stem)  # = trace_id(f)
+        raw_key = f"{st.st_size}:{st.st_mtime_ns}"  # = file_key(f)
+        got = index.verdict(dp, rows.get(t), os.path.abspath(f), raw_key, keys)
         if got != index.FRESH:
             rows.pop(t, None)
             stale.append(f)
