@@ -24,6 +24,7 @@ from typing import Any
 import duckdb
 import orjson
 import polars as pl
+from markupsafe import Markup
 
 from pipeline.core import paths
 from pipeline.core.atomic import write_atomic
@@ -33,10 +34,13 @@ from pipeline.formats import db
 from pipeline.formats.catalog import dataset_world
 from pipeline.interfaces.report import svg, viewer
 from pipeline.interfaces.report.pages import (
-    esc,
+    bullets,
     figure,
+    heading,
+    join,
     link,
     missing,
+    notice,
     page,
     para,
     row,
@@ -121,11 +125,11 @@ def dataset_entry(
     return None, f"{path}: no figures for dataset {key!r} (it has: {keys})"
 
 
-def json_notice(path: Path, why: str, how: str) -> str:
+def json_notice(path: Path, why: str, how: str) -> Markup:
     """The notice for a JSON report that is missing, unreadable or without this dataset."""
     if why == "missing":
         return missing(f"{path.name}", how)
-    return f'<p class="missing">{esc(why)}: run <code>{esc(how)}</code>.</p>'
+    return notice(why, how)
 
 
 # ------------------------------------------------------------------------------ situations
@@ -238,11 +242,11 @@ def index_page(ctx: Context, worlds: pl.DataFrame, extra: dict[str, str]) -> str
         ("grid.html", "Grid testbed", "A* and SA* on the stochastic grid, per K"),
         ("traces.html", "Trace viewer", "a few traces on the map: true path and belief"),
     ]
-    items = "".join(f"<li>{link(h, t)}: {esc(d)}{extra.get(h, '')}</li>" for h, t, d in pages_)
+    items = [join((link(h, t), ": ", d, extra.get(h, ""))) for h, t, d in pages_]
     body = (
         para(w.description)
         + table(["", "value"], facts)
-        + f"<ul>{items}</ul>"
+        + bullets(items)
         + para(
             f"Data root: {ctx.dp.root}. Situations: "
             + "; ".join(situation_label(s) for s in ctx.situations)
@@ -254,14 +258,14 @@ def index_page(ctx: Context, worlds: pl.DataFrame, extra: dict[str, str]) -> str
 
 def dataset_page(ctx: Context, worlds: pl.DataFrame, rejects: pl.DataFrame) -> str:
     """Traces, steps, traversals and arcs per world; the files set aside and why."""
-    body = "<h2>Per world</h2>" + table(worlds.columns, worlds.rows())
+    body = heading("Per world") + table(worlds.columns, worlds.rows())
     arcs_total = len(ctx.world.arcs)
     body += para(
         f"World {ctx.world.name}: {arcs_total} arcs, "
         f"{sum(a.type == 'door' for a in ctx.world.arcs.values())} doors, "
         f"{sum(a.type == 'lobby' for a in ctx.world.arcs.values())} lobby arcs."
     )
-    body += "<h2>Rejected and salvaged files</h2>"
+    body += heading("Rejected and salvaged files")
     if rejects.height:
         body += table(rejects.columns, rejects.rows(), scroll=True)
     else:
@@ -308,7 +312,7 @@ def recovery_page(ctx: Context, doc: dict[str, Any] | None, why: str, path: Path
         )
     per_arc = run(ctx.con, "report_recovery_arcs")
     if per_arc.height:
-        body += "<h2>Per arc</h2>" + table(per_arc.columns, per_arc.rows(), scroll=True)
+        body += heading("Per arc") + table(per_arc.columns, per_arc.rows(), scroll=True)
     return page("Recovery accuracy", body)
 
 
@@ -348,7 +352,7 @@ def costs_page(ctx: Context) -> str:
     for arc in sorted(ctx.world.arcs.values(), key=lambda a: a.id):
         ws = [arc_weights(ctx, s).get(arc.id) for s in ctx.situations]
         rows.append([arc.id, arc.u, arc.v, arc.type, arc.corridor, *ws])
-    body += "<h2>Weights per arc</h2>" + table(
+    body += heading("Weights per arc") + table(
         ["arc", "from", "to", "type", "corridor", *[situation_label(s) for s in ctx.situations]],
         rows,
         scroll=True,
@@ -414,7 +418,7 @@ def day_page(ctx: Context) -> str:
                 f"Arcs {', '.join(map(str, arcs))}; traversal events on {day.strftime('%A')}s.",
             )
         )
-    body += "<h2>The events behind each corridor</h2>" + row(*panels)
+    body += heading("The events behind each corridor") + row(*panels)
     return page("Cost through a day", body)
 
 
@@ -491,7 +495,7 @@ def routes_page(ctx: Context) -> str:
         )
         learned = Planner(ctx.world, ctx.lookup, ctx.speed_cm_s)
         cost_d = learned.route_cost(pd.arcs, when, goal)
-        body += f"<h2>{esc(start)} to {esc(goal)}</h2>" + row(figure(a), figure(b))
+        body += heading(f"{start} to {goal}") + row(figure(a), figure(b))
         body += table(
             ["route", "arcs", "expected s, default costs", "expected s, learned costs"],
             [
@@ -568,16 +572,20 @@ def arcs_page(ctx: Context, summary: pl.DataFrame, tree_docs: dict[int, dict[str
                 doc["chosen"]["leaves"] if doc else None,
             ]
         )
-    links = "".join(
-        f"<li>{link(f'arc-{a}.html', f'arc {a}')}: "
-        f"{esc(ctx.world.arcs[a].u if a in ctx.world.arcs else '?')}-"
-        f"{esc(ctx.world.arcs[a].v if a in ctx.world.arcs else '?')}, "
-        f"{doc['chosen']['leaves']} leaves</li>"
+    links = [
+        join(
+            (
+                link(f"arc-{a}.html", f"arc {a}"),
+                f": {ctx.world.arcs[a].u if a in ctx.world.arcs else '?'}-"
+                f"{ctx.world.arcs[a].v if a in ctx.world.arcs else '?'}, "
+                f"{doc['chosen']['leaves']} leaves",
+            )
+        )
         for a, doc in sorted(tree_docs.items())
-    )
-    body = "<h2>Arcs with a tree</h2>"
-    body += f'<ul class="arcs">{links}</ul>' if links else missing("trees", "sitcost train")
-    body += "<h2>Every arc</h2>" + table(
+    ]
+    body = heading("Arcs with a tree")
+    body += bullets(links, "arcs") if links else missing("trees", "sitcost train")
+    body += heading("Every arc") + table(
         [
             "arc",
             "from",
@@ -597,7 +605,7 @@ def arcs_page(ctx: Context, summary: pl.DataFrame, tree_docs: dict[int, dict[str
     return page("Arcs", body)
 
 
-def cv_chart(doc: dict[str, Any]) -> str:
+def cv_chart(doc: dict[str, Any]) -> Markup:
     """Mean +- std of the CV error against tree size, the chosen size marked (or a notice)."""
     cv = doc.get("cv", {})
     if not cv.get("folds"):
@@ -624,7 +632,7 @@ def cv_chart(doc: dict[str, Any]) -> str:
     )
 
 
-def events_scatter(ev: pl.DataFrame, arc: int) -> str:
+def events_scatter(ev: pl.DataFrame, arc: int) -> Markup:
     """Weight against time of day of an arc's traversals, weekdays and weekends apart."""
     tr = ev.filter(pl.col("kind") == "traversal")
     dots = [
@@ -668,7 +676,7 @@ def arc_page(ctx: Context, arc: int, doc: dict[str, Any]) -> str:
         body += table(leaves.columns, leaves.rows())
     body += row(figure(cv_chart(doc)), figure(events_scatter(ev, arc)))
     shown = ev.head(EVENT_ROWS)
-    body += f"<h2>Events ({ev.height}; the first {shown.height} in time order)</h2>" + table(
+    body += heading(f"Events ({ev.height}; the first {shown.height} in time order)") + table(
         shown.columns, shown.rows(), scroll=True
     )
     return page(f"Arc {arc}", body)
@@ -692,7 +700,7 @@ def benefit_page(doc: dict[str, Any] | None, why: str, path: Path) -> str:
         if isinstance(sm.get(k), dict)
     ]
     body += (
-        "<h2>Situation matters: held-out traversals</h2>"
+        heading("Situation matters: held-out traversals")
         + para(
             f"{sm.get('heldout_traversals', '?')} traversals of "
             f"{sm.get('heldout_traces', '?')} held-out traces, predicted by trees "
@@ -701,13 +709,13 @@ def benefit_page(doc: dict[str, Any] | None, why: str, path: Path) -> str:
         + table(["predictor", "MAE", "RMSE", "median relative error"], rows)
     )
     ours, paper = rep["summary"]["ours"], rep["summary"]["paper"]
-    body += "<h2>Beside the paper</h2>" + table(
+    body += heading("Beside the paper") + table(
         ["figure", "paper", "ours"],
         [[k, _num_or_none(paper.get(k)), _num_or_none(ours.get(k))] for k in sorted(ours)],
     )
     sched = rep["findings"].get("schedule", [])
     if sched:
-        body += "<h2>The schedule as learned</h2>" + para(
+        body += heading("The schedule as learned") + para(
             "Each rule of the world's schedule: the mean learned weight of its arcs with a tree, "
             "in the middle of its window and six hours away (goal and prior arc unknown)."
         )
@@ -728,14 +736,14 @@ def benefit_page(doc: dict[str, Any] | None, why: str, path: Path) -> str:
             ],
         )
     checks = rep["findings"].get("paper", {}).get("checks", {})
-    body += "<h2>The paper's findings</h2>"
+    body += heading("The paper's findings")
     body += (
         table(["check", "holds"], [[k, bool(v)] for k, v in sorted(checks.items())])
         if checks
         else para("No check applies to this world (they name the exposition world's corridors).")
     )
     if rep["command"]:
-        body += "<h2>Reproduce</h2>" + para(
+        body += heading("Reproduce") + para(
             f"sitcost --data {rep['dataset']} train "
             + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in sorted(rep["training"].items()))
             + f"; then {rep['command']} ({rep['seconds']} s)."
@@ -750,7 +758,7 @@ def _share_text(share: Share) -> str:
     return f"{share['share']:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
 
 
-def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> str:
+def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
     sim, model = pb["simulation"], pb["true_model"]
     names = [r["planner"] for r in sim["rows"]]
     out = para(
@@ -802,10 +810,10 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> str:
     return out
 
 
-def _loop_parts(points: list[LoopPoint]) -> str:
+def _loop_parts(points: list[LoopPoint]) -> Markup:
     if not points:
-        return ""
-    out = "<h2>The learning loop in each planner mode</h2>" + para(
+        return Markup("")
+    out = heading("The learning loop in each planner mode") + para(
         "The loop from the dataset's first traces, its new runs planned in each mode (the same "
         "runs and seeds for every mode); after each round the lookup is measured with the mean "
         "planner under the true model (share of the oracle's improvement)."
@@ -819,11 +827,11 @@ def _loop_parts(points: list[LoopPoint]) -> str:
     )
 
 
-def _curve_parts(curve: list[CurvePoint]) -> str:
+def _curve_parts(curve: list[CurvePoint]) -> Markup:
     if not curve:
-        return ""
+        return Markup("")
     colours = {"learned": "#15a34a", "learned_flat": "#d62728", "arc_mean": "#1f5fd6"}
-    out = "<h2>Learning curve</h2>"
+    out = heading("Learning curve")
     for measure, label in (("true_model", "under the true model"), ("simulation", "simulated")):
         series = []
         for name, colour in colours.items():
@@ -963,7 +971,7 @@ def grid_page(doc: dict[str, Any] | None, why: str, path: Path) -> str:
             else []
         )
         if found:
-            body += f"<h2>{esc(title)}</h2>" + table(
+            body += heading(title) + table(
                 cols, [[_check_cell(r.get(c)) for c in cols] for r in found]
             )
     return page("Grid testbed", body)
@@ -1049,7 +1057,7 @@ def _write_pages(
         "grid.html": "" if grd else " (not computed yet: make grid-eval)",
     }
     docs: dict[str, str] = {
-        "index.html": index_page(ctx, worlds, {k: esc(v) for k, v in extra.items()}),
+        "index.html": index_page(ctx, worlds, extra),
         "dataset.html": dataset_page(ctx, worlds, rejects),
         "recovery.html": recovery_page(ctx, rec, rec_why, recovery),
         "costs.html": costs_page(ctx),

@@ -1,15 +1,21 @@
-"""HTML pages from string templates: one inlined CSS block, no script, every value escaped.
+"""HTML pages from Jinja2 templates (``templates/``, autoescaped): one inlined CSS block, no script.
 
-Only this module and ``svg`` produce markup. Text that comes from data (node ids, goals, file
-names, reject reasons, JSON values) passes through :func:`esc`; figures arrive as SVG strings
-that escaped their own labels.
+Only this module and ``svg`` produce markup. Every macro and template escapes what it is given
+unless it is already :class:`markupsafe.Markup` (what the macros return), so text from data (node
+ids, goals, file names, reject reasons, JSON values) cannot inject markup. Figures arrive as
+Markup from ``svg``, whose templates escaped their own labels. Pieces are joined with
+:func:`join`, which escapes plain strings too.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from html import escape
+from collections.abc import Iterable, Sequence
+from functools import cache
+from typing import Any
+
+import jinja2
+from markupsafe import Markup
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0;color:#222;
@@ -51,22 +57,38 @@ NAV = (
 )
 
 
-def esc(value: object) -> str:
-    """Any value as escaped HTML text (quotes too, so it is safe in attributes)."""
-    return escape(str(value), quote=True)
+@cache
+def environment() -> jinja2.Environment:
+    """The report's template environment: package templates, autoescape on for every file."""
+    return jinja2.Environment(
+        loader=jinja2.PackageLoader("pipeline.interfaces.report", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+    )
 
 
-def cell(value: object) -> str:
-    """One table cell: numbers right-aligned with fixed formatting, None as an empty cell."""
+def macro(template: str, name: str) -> Any:
+    """A macro of a template file (it returns Markup)."""
+    return getattr(environment().get_template(template).module, name)
+
+
+def join(parts: Iterable[str]) -> Markup:
+    """Pieces of a page in order: Markup kept, anything else escaped."""
+    return Markup("").join(parts)
+
+
+def cell(value: object) -> tuple[bool, str]:
+    """One table cell as (numeric, text): numbers right-aligned with fixed formatting, None empty."""
     if value is None:
-        return "<td></td>"
+        return False, ""
     if isinstance(value, bool):
-        return f"<td>{'yes' if value else 'no'}</td>"
+        return False, "yes" if value else "no"
     if isinstance(value, int):
-        return f'<td class="n">{value}</td>'
+        return True, str(value)
     if isinstance(value, float):
-        return f'<td class="n">{fmt_float(value)}</td>'
-    return f"<td>{esc(value)}</td>"
+        return True, fmt_float(value)
+    return False, str(value)
 
 
 def fmt_float(x: float, digits: int = 3) -> str:
@@ -79,47 +101,64 @@ def fmt_float(x: float, digits: int = 3) -> str:
     return s[1:] if s.startswith("-") and float(s) == 0 else s
 
 
-def table(header: Sequence[str], rows: Sequence[Sequence[object]], *, scroll: bool = False) -> str:
+def table(
+    header: Sequence[object], rows: Sequence[Sequence[object]], *, scroll: bool = False
+) -> Markup:
     """An HTML table; every header and value escaped."""
-    head = "".join(f"<th>{esc(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(cell(v) for v in r) + "</tr>" for r in rows)
-    html = f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-    return f'<div class="scroll">{html}</div>' if scroll else html
-
-
-def figure(svg: str, caption: str = "") -> str:
-    """A figure box around an SVG string, with an escaped caption."""
-    cap = f"<figcaption>{esc(caption)}</figcaption>" if caption else ""
-    return f"<figure>{svg}{cap}</figure>"
-
-
-def row(*figures: str) -> str:
-    """Figures side by side (wrapping on a narrow screen)."""
-    return f'<div class="row">{"".join(figures)}</div>'
-
-
-def para(text: str) -> str:
-    return f'<p class="note">{esc(text)}</p>'
-
-
-def missing(what: str, how: str) -> str:
-    """The notice for a figure whose input is not computed yet."""
-    return f'<p class="missing">{esc(what)}: not computed yet: run <code>{esc(how)}</code>.</p>'
-
-
-def link(href: str, text: str) -> str:
-    return f'<a href="{esc(href)}">{esc(text)}</a>'
-
-
-def page(title: str, body: str, *, depth: int = 0) -> str:
-    """A complete HTML document: the navigation, the title and the body (already HTML)."""
-    up = "../" * depth
-    nav = "".join(f'<a href="{up}{href}">{esc(text)}</a>' for href, text in NAV)
-    return (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        '<meta name="viewport" content="width=device-width, initial-scale=1">'
-        '<link rel="icon" href="data:,">'
-        f"<title>{esc(title)} - sitcost</title><style>{CSS}</style></head><body>"
-        f'<header><span class="title">sitcost</span>{nav}</header>'
-        f"<main><h1>{esc(title)}</h1>{body}</main></body></html>\n"
+    out: Markup = macro("parts.html", "table")(
+        list(header), [[cell(v) for v in r] for r in rows], scroll
     )
+    return out
+
+
+def figure(svg: Markup, caption: str = "") -> Markup:
+    """A figure box around an SVG (Markup), with an escaped caption."""
+    out: Markup = macro("parts.html", "figure")(svg, caption)
+    return out
+
+
+def row(*figures: Markup) -> Markup:
+    """Figures side by side (wrapping on a narrow screen)."""
+    out: Markup = macro("parts.html", "row")(figures)
+    return out
+
+
+def para(text: str) -> Markup:
+    """A paragraph of note text."""
+    out: Markup = macro("parts.html", "para")(text)
+    return out
+
+
+def heading(text: str) -> Markup:
+    """A section heading (h2)."""
+    out: Markup = macro("parts.html", "heading")(text)
+    return out
+
+
+def bullets(items: Iterable[object], cls: str = "") -> Markup:
+    """A list, one item per element (Markup kept, text escaped)."""
+    out: Markup = macro("parts.html", "bullets")(list(items), cls)
+    return out
+
+
+def notice(what: str, how: str) -> Markup:
+    """'what: run how.' in a notice box (a figure whose input is missing or unusable)."""
+    out: Markup = macro("parts.html", "notice")(what, how)
+    return out
+
+
+def missing(what: str, how: str) -> Markup:
+    """The notice for a figure whose input is not computed yet."""
+    return notice(f"{what}: not computed yet", how)
+
+
+def link(href: str, text: str) -> Markup:
+    """A link; href and text escaped."""
+    out: Markup = macro("parts.html", "link")(href, text)
+    return out
+
+
+def page(title: str, body: Markup) -> str:
+    """A complete HTML document: the navigation, the title and the body (Markup)."""
+    tpl = environment().get_template("page.html")
+    return tpl.render(title=title, body=body, css=Markup(CSS), nav=NAV)

@@ -1,8 +1,10 @@
-"""Figures as SVG strings: small pure functions, no plotting library, no script.
+"""Figures as SVG: small pure functions, no plotting library, no script.
 
-Every function returns a complete ``<svg>`` element with a ``viewBox`` (it scales to its
-container) and escapes every label it is given. Coordinates are written with fixed precision so
-that the same input gives the same bytes.
+Every function returns a complete ``<svg>`` element (Markup) with a ``viewBox`` (it scales to its
+container). Elements that carry text (labels, tooltips, links) come from the autoescaping
+templates in ``templates/svg.xml``; the rest is geometry written here from numbers and the
+module's own colours. Coordinates are written with fixed precision so that the same input gives
+the same bytes.
 """
 
 from __future__ import annotations
@@ -10,8 +12,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from html import escape
 from typing import Any
+
+from markupsafe import Markup
+
+from pipeline.interfaces.report.pages import join, macro
 
 # ------------------------------------------------------------------------------ cost classes
 # The paper's classes relative to the default weight 1.0 (figures 14, 15, 17).
@@ -35,7 +40,6 @@ PALETTE = (
     "#7f7f7f",
     "#bcbd22",
 )
-FONT = 'font-family="sans-serif"'
 
 
 def num(x: float) -> str:
@@ -52,21 +56,28 @@ def cost_class(weight: float) -> int:
     return 0  # weights below 0 do not occur; treat them as default
 
 
-def _svg(width: float, height: float, body: Sequence[str], label: str) -> str:
-    return (
-        f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {num(width)} {num(height)}" '
-        f'width="{num(width)}" style="max-width:100%;height:auto" role="img" aria-label="{escape(label)}" {FONT}>'
-        f"<title>{escape(label)}</title>{''.join(body)}</svg>"
-    )
+def _svg(width: float, height: float, body: Sequence[str], label: str) -> Markup:
+    out: Markup = macro("svg.xml", "svg")(num(width), num(height), label, _geometry(body))
+    return out
+
+
+def _geometry(parts: Sequence[str]) -> Markup:
+    """Parts written by this module (geometry from numbers, or Markup from the templates)."""
+    return Markup("".join(parts))
 
 
 def _text(
     x: float, y: float, s: str, size: float = 11, anchor: str = "start", extra: str = ""
-) -> str:
-    return (
-        f'<text x="{num(x)}" y="{num(y)}" font-size="{num(size)}" '
-        f'text-anchor="{anchor}"{extra}>{escape(s)}</text>'
-    )
+) -> Markup:
+    """A text label (escaped); ``extra``: attributes written by this module."""
+    out: Markup = macro("svg.xml", "text")(num(x), num(y), s, num(size), anchor, Markup(extra))
+    return out
+
+
+def _shape(tag: str, attrs: str, tip: str) -> Markup:
+    """An element with geometry ``attrs`` (written by this module) and an escaped tooltip."""
+    out: Markup = macro("svg.xml", "shape")(tag, Markup(attrs), tip)
+    return out
 
 
 # ------------------------------------------------------------------------------ axes
@@ -211,7 +222,7 @@ def line_chart(
     legend: Sequence[tuple[str, str]] | None = None,
     width: float = 640,
     height: float = 320,
-) -> str:
+) -> Markup:
     """A line chart with optional bands, scatter dots and vertical markers; legend on the right."""
     entries = list(legend) if legend is not None else [(s.name, s.colour) for s in series]
     legend_w = 150 if entries else 10
@@ -233,10 +244,13 @@ def line_chart(
                 'fill-opacity="0.18" stroke="none"/>'
             )
     for d in dots:
-        tip = f"<title>{escape(d.title)}</title>" if d.title else ""
         body.append(
-            f'<circle cx="{num(f.sx(d.x))}" cy="{num(f.sy(d.y))}" r="2.2" '
-            f'fill="{d.colour}" fill-opacity="0.55">{tip}</circle>'
+            _shape(
+                "circle",
+                f'cx="{num(f.sx(d.x))}" cy="{num(f.sy(d.y))}" r="2.2" '
+                f'fill="{d.colour}" fill-opacity="0.55"',
+                d.title,
+            )
         )
     for s in series:
         if len(s.points) > 1:
@@ -248,9 +262,11 @@ def line_chart(
         if s.markers or len(s.points) == 1:
             for px, py in s.points:
                 body.append(
-                    f'<circle cx="{num(f.sx(px))}" cy="{num(f.sy(py))}" r="3.2" '
-                    f'fill="{s.colour}"><title>{escape(s.name)}: '
-                    f"{escape(f'{px:g}, {py:.3f}')}</title></circle>"
+                    _shape(
+                        "circle",
+                        f'cx="{num(f.sx(px))}" cy="{num(f.sy(py))}" r="3.2" fill="{s.colour}"',
+                        f"{s.name}: {px:g}, {py:.3f}",
+                    )
                 )
     for m in markers:
         mx = f.sx(m.x)
@@ -295,7 +311,7 @@ def histogram(
     overflow_label: str | None = None,
     width: float = 640,
     height: float = 300,
-) -> str:
+) -> Markup:
     """Bars over bins [edges[i], edges[i+1]); ``marker`` draws a vertical line (e.g. 1.0)."""
     x = axis(list(edges), x_label)
     y = axis([0.0, *[float(c) for c in counts]], y_label)
@@ -306,9 +322,12 @@ def histogram(
         x0, x1 = f.sx(edges[i]), f.sx(edges[i + 1])
         y0 = f.sy(float(c))
         out.append(
-            f'<rect x="{num(x0 + 0.5)}" y="{num(y0)}" width="{num(max(x1 - x0 - 1, 0.5))}" '
-            f'height="{num(f.top + f.height - y0)}" fill="#4c78a8">'
-            f"<title>{escape(f'[{edges[i]:g}, {edges[i + 1]:g}): {c}')}</title></rect>"
+            _shape(
+                "rect",
+                f'x="{num(x0 + 0.5)}" y="{num(y0)}" width="{num(max(x1 - x0 - 1, 0.5))}" '
+                f'height="{num(f.top + f.height - y0)}" fill="#4c78a8"',
+                f"[{edges[i]:g}, {edges[i + 1]:g}): {c}",
+            )
         )
     if marker is not None:
         mx = f.sx(marker)
@@ -332,7 +351,7 @@ def bar_chart(
     colours: Sequence[str] | None = None,
     width: float = 520,
     height: float = 280,
-) -> str:
+) -> Markup:
     """Vertical bars, one per label, each with its value written above it."""
     n = max(len(labels), 1)
     y = axis([0.0, *values], y_label)
@@ -384,7 +403,7 @@ def map_svg(
     routes: Sequence[Route] = (),
     label_nodes: Sequence[str] = (),
     width: float = 600,
-) -> str:
+) -> Markup:
     """The topological map, metres with y up: arcs coloured and thickened by cost class.
 
     Arcs drawn in id order; routes on top (wide translucent strokes); ``label_nodes`` named.
@@ -404,7 +423,7 @@ def map_svg(
     def sy(v: float) -> float:
         return 24 + pad + (max(ys) - v) * scale  # y up
 
-    out = [_text(pad, 16, title, 12, extra=' font-weight="bold"')]
+    out: list[str] = [_text(pad, 16, title, 12, extra=' font-weight="bold"')]
     for a in sorted(arcs, key=lambda a: a.id):
         if a.u not in nodes or a.v not in nodes:
             continue
@@ -418,21 +437,26 @@ def map_svg(
             dash = ""
             what = f"weight {a.weight:.2f}"
         tip = f"arc {a.id} ({a.u}-{a.v}){' ' + a.label if a.label else ''}: {what}"
-        line = (
-            f'<line x1="{num(sx(x1))}" y1="{num(sy(y1))}" x2="{num(sx(x2))}" '
+        line = _shape(
+            "line",
+            f'x1="{num(sx(x1))}" y1="{num(sy(y1))}" x2="{num(sx(x2))}" '
             f'y2="{num(sy(y2))}" stroke="{colour}" stroke-width="{num(w)}" '
-            f'stroke-linecap="round"{dash}><title>{escape(tip)}</title></line>'
+            f'stroke-linecap="round"{dash}',
+            tip,
         )
-        out.append(f'<a href="{escape(a.href)}">{line}</a>' if a.href else line)
+        out.append(macro("svg.xml", "link")(a.href, line) if a.href else line)
     by_id = {a.id: a for a in arcs}
     for r in routes:
         pts = _route_points(r, by_id, nodes)
         if pts:
             p = " ".join(f"{num(sx(x))},{num(sy(y))}" for x, y in pts)
             out.append(
-                f'<polyline points="{p}" fill="none" stroke="{r.colour}" '
-                f'stroke-width="11" stroke-opacity="0.35" stroke-linejoin="round">'
-                f"<title>{escape(r.name)}</title></polyline>"
+                _shape(
+                    "polyline",
+                    f'points="{p}" fill="none" stroke="{r.colour}" '
+                    'stroke-width="11" stroke-opacity="0.35" stroke-linejoin="round"',
+                    r.name,
+                )
             )
     for n in sorted(set(label_nodes)):
         if n in nodes:
@@ -493,7 +517,7 @@ def split_text(doc: Mapping[str, Any], node: int) -> str:
     return f"{f} <= {thr:g}"
 
 
-def tree_svg(doc: Mapping[str, Any], title: str) -> str:
+def tree_svg(doc: Mapping[str, Any], title: str) -> Markup:
     """A tree file (models/trees/arc-<id>.json) drawn top-down: splits, leaf weights, events."""
     nd = doc["nodes"]
     left, right = nd["left"], nd["right"]
@@ -527,7 +551,7 @@ def tree_svg(doc: Mapping[str, Any], title: str) -> str:
     def cy(n: int) -> float:
         return 34 + depth[n] * row_h
 
-    out = [_text(10, 16, title, 12, extra=' font-weight="bold"')]
+    out: list[str] = [_text(10, 16, title, 12, extra=' font-weight="bold"')]
     for n in sorted(depth):
         if left[n] >= 0:
             for child, tag in ((left[n], "yes"), (right[n], "no")):
@@ -553,19 +577,10 @@ def tree_svg(doc: Mapping[str, Any], title: str) -> str:
             out.append(_text(cx(n), y0 + 25, stats, 10, "middle"))
         else:
             cond = split_text(doc, n)
-            out.append(f"<g><title>{escape(cond)}</title>")
-            out.append(
-                _text(
-                    cx(n),
-                    y0 + 13,
-                    cond if len(cond) <= 28 else cond[:27] + "...",
-                    9.5,
-                    "middle",
-                    ' font-weight="bold"',
-                )
-            )
-            out.append(_text(cx(n), y0 + 25, stats, 10, "middle"))
-            out.append("</g>")
+            shown = cond if len(cond) <= 28 else cond[:27] + "..."
+            label = _text(cx(n), y0 + 13, shown, 9.5, "middle", ' font-weight="bold"')
+            stat = _text(cx(n), y0 + 25, stats, 10, "middle")
+            out.append(macro("svg.xml", "group")(cond, join((label, stat))))
     return _svg(width, height, out, title)
 
 
@@ -604,7 +619,7 @@ def trace_svg(
     believed_path: Sequence[tuple[float, float]] = (),
     clouds: Sequence[Cloud] = (),
     width: float = 760,
-) -> str:
+) -> Markup:
     """A trace on its map, metres with y up: map lines, the true path (solid), the believed
     path (dashed), belief clouds (a dot per pose with a heading tick, the most likely larger)."""
     xs = [p for s in segments for p in (s.x1, s.x2)] + [n[0] for n in nodes] or [0.0]
@@ -623,18 +638,19 @@ def trace_svg(
     def sy(v: float) -> float:
         return 24 + pad + (max(ys) - v) * scale
 
-    out = [_text(pad, 16, title, 12, extra=' font-weight="bold"')]
+    out: list[str] = [_text(pad, 16, title, 12, extra=' font-weight="bold"')]
     for s in segments:
         out.append(
-            f'<line x1="{num(sx(s.x1))}" y1="{num(sy(s.y1))}" x2="{num(sx(s.x2))}" '
-            f'y2="{num(sy(s.y2))}" stroke="{s.colour}" stroke-width="{num(s.width)}" '
-            f'stroke-linecap="round"><title>{escape(s.title)}</title></line>'
+            _shape(
+                "line",
+                f'x1="{num(sx(s.x1))}" y1="{num(sy(s.y1))}" x2="{num(sx(s.x2))}" '
+                f'y2="{num(sy(s.y2))}" stroke="{s.colour}" stroke-width="{num(s.width)}" '
+                'stroke-linecap="round"',
+                s.title,
+            )
         )
     for x, y, name in nodes:
-        out.append(
-            f'<circle cx="{num(sx(x))}" cy="{num(sy(y))}" r="2" fill="#555">'
-            f"<title>{escape(name)}</title></circle>"
-        )
+        out.append(_shape("circle", f'cx="{num(sx(x))}" cy="{num(sy(y))}" r="2" fill="#555"', name))
     for pts, colour, dash, w in (
         (true_path, "#222", "", 2.2),
         (believed_path, BELIEVED, "5 3", 1.6),
@@ -651,12 +667,14 @@ def trace_svg(
             r = 4.5 if i == 0 else 3.0
             cx, cy = sx(x), sy(y)
             tx, ty = cx + 2.4 * r * math.cos(yaw), cy - 2.4 * r * math.sin(yaw)
-            out.append(
-                f"<g><title>{escape(c.name)}: pose {i + 1} of {len(c.poses)}</title>"
-                f'<circle cx="{num(cx)}" cy="{num(cy)}" r="{num(r)}" fill="{c.colour}" '
-                f'fill-opacity="{"0.9" if i == 0 else "0.45"}"/>'
-                f'<line x1="{num(cx)}" y1="{num(cy)}" x2="{num(tx)}" y2="{num(ty)}" '
-                f'stroke="{c.colour}" stroke-width="1.2"/></g>'
+            dot = _geometry(
+                (
+                    f'<circle cx="{num(cx)}" cy="{num(cy)}" r="{num(r)}" fill="{c.colour}" '
+                    f'fill-opacity="{"0.9" if i == 0 else "0.45"}"/>'
+                    f'<line x1="{num(cx)}" y1="{num(cy)}" x2="{num(tx)}" y2="{num(ty)}" '
+                    f'stroke="{c.colour}" stroke-width="1.2"/>',
+                )
             )
+            out.append(macro("svg.xml", "group")(f"{c.name}: pose {i + 1} of {len(c.poses)}", dot))
     out += _legend_parts(entries, pad, 24 + map_h + 2 * pad + 6)
     return _svg(width, height, out, title)

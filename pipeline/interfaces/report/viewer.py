@@ -25,7 +25,7 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats.catalog import scan
 from pipeline.formats.foxglove import read_viz
 from pipeline.interfaces.report import svg
-from pipeline.interfaces.report.pages import esc, figure, link, page, para, table
+from pipeline.interfaces.report.pages import bullets, figure, join, link, page, para, table
 from pipeline.model.clock import local_iso
 
 VIEWER_TRACES = 8
@@ -200,10 +200,9 @@ def traces_page(views: list[TraceView]) -> str:
         "belief at a few steps, drawn from the same messages Foxglove shows."
     )
     if views:
-        items = "".join(
-            f"<li>{link(page_name(v.trace), v.trace)}: {esc(v.steps)} steps</li>" for v in views
+        body += bullets(
+            join((link(page_name(v.trace), v.trace), f": {v.steps} steps")) for v in views
         )
-        body += f"<ul>{items}</ul>"
     else:
         body += para("No trace with Foxglove channels and its raw file was found.")
     return page("Trace viewer", body)

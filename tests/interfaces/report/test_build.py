@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 from pipeline.core import tables
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact
+from pipeline.formats.catalog import dataset_world
 from pipeline.grid.maps import procedural_map
 from pipeline.grid.protocol import run_protocol
 from pipeline.grid.results import build_report as grid_json
@@ -198,12 +199,15 @@ def test_stale_arc_pages_are_removed(trained_small: DataPaths, tmp_path: Path) -
 
 @pytest.fixture
 def evil_dataset(trained_small: DataPaths, tmp_path: Path) -> DataPaths:
-    """The trained dataset with a node id, a reject reason and a file name that are markup."""
+    """The trained dataset with a node id, a corridor name, the world's description, a reject
+    reason and a file name that are markup."""
     root = tmp_path / "evil"
     shutil.copytree(trained_small.root, root)
     dp = DataPaths(root)
     for world in dp.worlds.glob("*.yaml"):
         text = re.sub(r"\bO1\b", f"'{EVIL}'", world.read_text())
+        text = re.sub(r"corridor: A\b", f"corridor: '{EVIL}'", text)
+        text = re.sub(r"(?m)^description: .*$", f"description: '{EVIL} & co'", text)
         # worlds are content-addressed: the changed world is stored under its own hash, and
         # the traces point at it
         new = parse_world(text).hash
@@ -243,6 +247,14 @@ def test_strings_from_logs_and_world_files_are_escaped(
     dataset = (out / "dataset.html").read_text()
     assert f"{escaped}.mcap" in dataset and "bad &lt;b&gt;header&lt;/b&gt;" in dataset
     assert escaped in (out / "costs.html").read_text()  # the node label on the map
+    assert f"{escaped} &amp; co" in (out / "index.html").read_text()
+    # every page that shows the node or the corridor: the lists, the tables, the arc pages
+    world = dataset_world(evil_dataset)
+    touched = {f"arc-{a.id}.html" for a in world.arcs.values() if EVIL in (a.u, a.v, a.corridor)}
+    shown = {p.name for p in html_files(out) if escaped in p.read_text()}
+    arc_pages = {p.name for p in html_files(out) if p.name.startswith("arc-")}
+    assert {"index.html", "dataset.html", "costs.html", "arcs.html"} <= shown
+    assert touched & arc_pages and touched & arc_pages <= shown
     for page in html_files(out):
         assert "<script" not in page.read_text().lower(), page.name
 
