@@ -12,6 +12,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,7 +21,7 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.core import tables
+from pipeline.core import paths, tables
 from pipeline.core.errors import SchemaError, SitcostError, TraceError, UsageError
 from pipeline.core.lock import data_lock
 from pipeline.core.manifest import Manifest, read_manifest, write_manifest
@@ -29,6 +30,7 @@ from pipeline.core.workers import parallel_map
 from pipeline.formats import compact
 from pipeline.formats.catalog import stored_world, trace_model, trace_row, trace_zone
 from pipeline.formats.db import PARTITIONED
+from pipeline.formats.rosbag import DEFAULT_CONFIG
 from pipeline.formats.trace import MAX_INFLATE
 from pipeline.model.datasets import Recipe, RunSpec, runs
 from pipeline.stages.ingest import display_path, ingest_trace, reject_row, trace_id
@@ -37,6 +39,7 @@ from pipeline.stages.traversals import (
     CellRoutes,
     runs_events,
 )
+from pipeline.wiring.fingerprint import fingerprint
 
 if TYPE_CHECKING:
     from pipeline.stages.simulate import RoutePlanner
@@ -58,16 +61,34 @@ class Settings:
     partial_tail: int = 30
 
     def key(self, stage: str) -> str:
-        """The stage's version, settings and the schemas of what it writes."""
+        """The stage's code fingerprint, settings and the schemas of what it writes."""
         own = {
-            "ingest": (f"ingest/3/{self.max_inflate}", ("steps", "beliefs", "truth", "traces")),
-            "viterbi": (f"viterbi/2/{self.threshold!r}", ("viterbi",)),
-            "traversals": (
-                f"traversals/3/{self.blame.value}/{self.partial_tail}",
-                ("events",),
-            ),
+            "ingest": (f"{self.max_inflate}", ("steps", "beliefs", "truth", "traces")),
+            "viterbi": (f"{self.threshold!r}", ("viterbi",)),
+            "traversals": (f"{self.blame.value}/{self.partial_tail}", ("events",)),
         }[stage]
-        return f"{own[0]}/{tables.schema_hash(*own[1])}"
+        return f"{stage}/{stage_code(stage)}/{own[0]}/{tables.schema_hash(*own[1])}"
+
+
+@cache
+def stage_code(stage: str) -> str:
+    """Fingerprint of the code a stage runs (pipeline.wiring.fingerprint): the import closure of
+    its modules, the files its code reads as its own, and its glue in this module (not
+    process_trace, whose bookkeeping changes no stage's output)."""
+    roots, data, glue = {
+        "ingest": (
+            ("stages/ingest",),
+            [*sorted((paths.SCHEMAS / "mcap").glob("*.json")), DEFAULT_CONFIG],
+            (),
+        ),
+        "viterbi": (("stages/viterbi", "formats/catalog"), [], (viterbi_stage,)),
+        "traversals": (
+            ("stages/traversals", "stages/viterbi", "formats/catalog"),
+            [],
+            (traversals_stage, settled_events),
+        ),
+    }[stage]
+    return fingerprint(roots, data, glue)
 
 
 def file_key(path: Path) -> str:

@@ -1,0 +1,74 @@
+"""Fingerprints of the code a stage runs, for its manifest key (instead of hand-bumped versions).
+
+A stage's code is its root modules and every ``pipeline`` module they import, directly or
+through each other (read statically from the sources, imports inside functions included),
+plus the data files its code reads as part of itself (the MCAP channel schemas for ingest).
+Editing any of them changes the key, so the stage reruns; editing a module the stage does not
+import leaves it alone.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import inspect
+from collections.abc import Callable, Iterable
+from functools import cache
+from pathlib import Path
+
+from pipeline.core import paths
+
+
+def module_file(module: str) -> Path:
+    """The source file of a module named by its path under pipeline/ ("stages/ingest")."""
+    return paths.PACKAGE / f"{module}.py"
+
+
+def _imports(module: str) -> set[str]:
+    """The pipeline modules one module's source imports (at top level or inside functions)."""
+    tree = ast.parse(module_file(module).read_bytes(), filename=str(module_file(module)))
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        names: list[str] = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        for name in names:
+            if name.startswith("pipeline."):
+                mod = name.removeprefix("pipeline.").replace(".", "/")
+                if module_file(mod).is_file():
+                    found.add(mod)
+    return found
+
+
+@cache
+def closure(roots: tuple[str, ...]) -> tuple[str, ...]:
+    """The roots and every pipeline module they import, transitively, sorted."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        mod = todo.pop()
+        if mod not in seen:
+            seen.add(mod)
+            todo += sorted(_imports(mod) - seen)
+    return tuple(sorted(seen))
+
+
+def fingerprint(
+    roots: tuple[str, ...],
+    data: Iterable[Path] = (),
+    functions: Iterable[Callable[..., object]] = (),
+) -> str:
+    """16 hex digits of SHA-256 over the sources of ``closure(roots)``, the ``data`` files and
+    the source of ``functions`` (stage glue that lives in a module shared with other code)."""
+    h = hashlib.sha256()
+    for mod in closure(roots):
+        h.update(f"{mod}\0".encode())
+        h.update(module_file(mod).read_bytes())
+    for f in sorted(data):
+        h.update(f"{f.parent.name}/{f.name}\0".encode())
+        h.update(f.read_bytes())
+    for fn in functions:
+        h.update(f"{fn.__qualname__}\0{inspect.getsource(fn)}".encode())
+    return h.hexdigest()[:16]
