@@ -11,7 +11,7 @@ from pathlib import Path
 
 import orjson
 
-from pipeline.core.atomic import write_atomic
+from pipeline.core.atomic import write_json
 from pipeline.core.errors import SchemaError
 from pipeline.core.paths import DataPaths
 
@@ -35,7 +35,7 @@ class Manifest:
 
 def write_manifest(dp: DataPaths, m: Manifest) -> Path:
     path = dp.manifest(m.stage, m.trace)
-    write_atomic(path, orjson.dumps(asdict(m), option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2))
+    write_json(path, asdict(m))
     return path
 
 

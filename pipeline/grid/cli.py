@@ -14,7 +14,7 @@ from typing import Any
 
 import orjson
 
-from pipeline.core.atomic import write_atomic
+from pipeline.core.atomic import write_json
 from pipeline.core.errors import SitcostError
 from pipeline.grid.env import ENV_VERSION, HORIZON, RADIUS, Instance
 from pipeline.grid.folders import GRID_REPORT, GridPaths, grid_paths
@@ -98,11 +98,6 @@ def summary_text(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def json_bytes(doc: dict[str, Any]) -> bytes:
-    """``doc`` as indented JSON (for ``pipeline.core.atomic.write_atomic``)."""
-    return orjson.dumps(doc, option=orjson.OPT_INDENT_2) + b"\n"
-
-
 def folders(args: argparse.Namespace) -> GridPaths:
     """The grid folders of the data root of this invocation (``--data``, else the default)."""
     return grid_paths(getattr(args, "data", None))
@@ -160,7 +155,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "summary": rows,
     }
     if args.report:
-        write_atomic(Path(args.report), json_bytes(doc))
+        write_json(Path(args.report), doc, sort_keys=False)
         print(f"report: {args.report}", file=sys.stderr)
     return 0
 
@@ -201,7 +196,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     info = {"command": command_line(), "env_version": ENV_VERSION,
             "maps": [m.name for m in maps], "seeds": [min(args.seeds), max(args.seeds),
             len(args.seeds)], "k": args.k, "planner": args.planner, **info}  # fmt: skip
-    write_atomic(_or(args.info, where.learned_info), json_bytes(info))
+    write_json(_or(args.info, where.learned_info), info, sort_keys=False)
     print(orjson.dumps(info).decode())
     return 0
 
@@ -213,7 +208,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         sections, _or(args.tuning, where.tuning), _or(args.learned_info, where.learned_info),
         args.planners, args.headline,
     )  # fmt: skip
-    write_atomic(Path(args.report), json_bytes(doc))
+    write_json(Path(args.report), doc, sort_keys=False)
     for row in doc.get("target_check", []):
         print(orjson.dumps(row).decode())
     print(f"report: {args.report}", file=sys.stderr)

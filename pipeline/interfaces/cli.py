@@ -150,11 +150,11 @@ def _merge_into(path: Path, key: str, value: object) -> None:
     """Set ``key`` of the JSON object in ``path`` (created if absent), atomically."""
     import orjson
 
-    from pipeline.core.atomic import write_atomic
+    from pipeline.core.atomic import write_json
 
     doc = orjson.loads(path.read_bytes()) if path.exists() else {}
     doc[key] = value
-    write_atomic(path, _dump(doc).encode())
+    write_json(path, doc)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -173,11 +173,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _dump(obj: object) -> str:
-    import orjson
+    """``obj`` as the project's JSON text (pipeline.core.atomic.json_bytes), without the
+    final newline that print adds."""
+    from pipeline.core.atomic import json_bytes
 
-    return orjson.dumps(
-        obj, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS | orjson.OPT_NON_STR_KEYS
-    ).decode()
+    return json_bytes(obj).decode().removesuffix("\n")
 
 
 def cmd_train(args: argparse.Namespace) -> int:

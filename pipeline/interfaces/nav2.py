@@ -37,7 +37,7 @@ import orjson
 from mcap.writer import CompressionType, Writer
 
 import pipeline
-from pipeline.core.atomic import write_atomic
+from pipeline.core.atomic import write_atomic, write_json
 from pipeline.core.errors import SitcostError
 from pipeline.formats import foxglove
 from pipeline.formats.trace import schema_text
@@ -180,9 +180,7 @@ def route_graph_geojson(
 
 def write_route_graph(path: Path, graph: dict[str, Any]) -> Path:
     """Write a route graph atomically as JSON (sorted keys: same graph -> same bytes)."""
-    write_atomic(
-        path, orjson.dumps(graph, option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2) + b"\n"
-    )
+    write_json(path, graph)
     return path
 
 

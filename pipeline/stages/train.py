@@ -41,13 +41,12 @@ from typing import Any
 
 import joblib
 import numpy as np
-import orjson
 import polars as pl
 import pyarrow as pa
 from sklearn.model_selection import KFold
 from sklearn.tree import DecisionTreeRegressor
 
-from pipeline.core.atomic import write_atomic
+from pipeline.core.atomic import write_json
 from pipeline.core.paths import DataPaths
 from pipeline.formats import db
 from pipeline.formats.catalog import dataset_world
@@ -409,10 +408,6 @@ def tree_doc(arc: int, fitted: FittedTree, seed: int, folds: int) -> dict[str, A
     }
 
 
-def _write_json(path: Path, doc: dict[str, Any]) -> None:
-    write_atomic(path, orjson.dumps(doc, option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2) + b"\n")
-
-
 def tree_file(dp: DataPaths, arc: int) -> Path:
     return dp.trees / f"arc-{arc}.json"
 
@@ -681,7 +676,7 @@ def train_all(
     files = [dp.costs, dp.models / "costs.json"]
     for arc, f in fitted.items():
         files.append(tree_file(dp, arc))
-        _write_json(files[-1], tree_doc(arc, f, seed, folds))
+        write_json(files[-1], tree_doc(arc, f, seed, folds))
     keep = {p.name for p in files}
     for stale in dp.trees.glob("arc-*.json"):  # trees of arcs that lost theirs
         if stale.name not in keep:

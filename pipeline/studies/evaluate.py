@@ -16,11 +16,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import orjson
 import polars as pl
 
 from pipeline.core import tables
-from pipeline.core.atomic import write_atomic
+from pipeline.core.atomic import write_json
 from pipeline.core.manifest import read_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.core.workers import parallel_map
@@ -259,7 +258,7 @@ def evaluate_recovery(dp: DataPaths, out: Path | None = None, jobs: int = 1) -> 
     }
     print(f"evaluated {len(per_trace)} traces with truth in {report['seconds']} s", file=sys.stderr)
     if out is not None:
-        write_atomic(out, orjson.dumps(report, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS))
+        write_json(out, report)
     return report
 
 
