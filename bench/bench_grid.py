@@ -38,7 +38,7 @@ from pipeline.grid.env import (
     Observation,
 )
 from pipeline.grid.maps import TEST_MAPS, load_scaled_maps
-from pipeline.grid.planners import Planner, register_planner
+from pipeline.grid.planners import GridPlanner, register_planner
 from pipeline.grid.priors import priors_file, use_priors_file
 from pipeline.grid.protocol import PRIOR_PLANNERS, run_episode, warm_up
 
@@ -49,7 +49,7 @@ MOVES = ((UP, -1, 0), (DOWN, 1, 0), (LEFT, 0, -1), (RIGHT, 0, 1))
 
 
 @register_planner("sastar-python")
-class PythonSAStar(Planner):
+class PythonSAStar(GridPlanner):
     """SA* in plain Python: the baseline the compiled planner is measured against."""
 
     def reset(self, shape: tuple[int, int], goal: Cell) -> None:

@@ -46,11 +46,11 @@ from pipeline.grid.astar import (
 )
 from pipeline.grid.costed import PRIOR_NONE, CellStats, cell_costs, cell_stats, observe_window
 from pipeline.grid.env import Cell, Observation
-from pipeline.grid.planners import Planner, register_planner
+from pipeline.grid.planners import GridPlanner, register_planner
 from pipeline.grid.priors import prior_array
 
 
-class ObservantPlanner(Planner):
+class ObservantPlanner(GridPlanner):
     """Costed replanning on the episode's cell statistics; the ideas are class parameters."""
 
     risk: ClassVar[float] = 0.0

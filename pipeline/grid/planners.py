@@ -28,10 +28,10 @@ from pipeline.grid.astar import (
 )
 from pipeline.grid.env import Cell, Observation
 
-PLANNERS: dict[str, Callable[[], Planner]] = {}
+PLANNERS: dict[str, Callable[[], GridPlanner]] = {}
 
 
-class Planner(ABC):
+class GridPlanner(ABC):
     """An agent's decision rule: one action per observation, with its own memory."""
 
     name: str = ""
@@ -50,10 +50,10 @@ class Planner(ABC):
         """The action for observation ``obs``."""
 
 
-def register_planner(name: str) -> Callable[[type[Planner]], type[Planner]]:
+def register_planner(name: str) -> Callable[[type[GridPlanner]], type[GridPlanner]]:
     """Class decorator: make the planner available as ``name`` (its no-argument constructor)."""
 
-    def add(cls: type[Planner]) -> type[Planner]:
+    def add(cls: type[GridPlanner]) -> type[GridPlanner]:
         if name in PLANNERS:
             raise ValueError(f"planner {name!r} is registered twice")
         cls.name = name
@@ -63,7 +63,7 @@ def register_planner(name: str) -> Callable[[type[Planner]], type[Planner]]:
     return add
 
 
-class MemoryAStar(Planner):
+class MemoryAStar(GridPlanner):
     """Replans from scratch every step with capped A* on a memory map (unseen cells free)."""
 
     cap: int = EXPANSION_CAP

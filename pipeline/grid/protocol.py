@@ -37,7 +37,7 @@ from pipeline.core.workers import parallel_map
 from pipeline.grid.astar import astar, search_buffers, unit_costs
 from pipeline.grid.env import ENV_VERSION, HORIZON, RADIUS, GridEnv, Instance, Observation
 from pipeline.grid.maps import GridMap
-from pipeline.grid.planners import Planner
+from pipeline.grid.planners import GridPlanner
 from pipeline.grid.priors import priors_file, use_priors_file
 from pipeline.grid.registry import make_planner
 
@@ -65,7 +65,7 @@ EPISODE_SCHEMA = pa.schema(
     ]
 )
 
-StepObserver = Callable[[GridEnv, Observation, int, Planner], None]
+StepObserver = Callable[[GridEnv, Observation, int, GridPlanner], None]
 """Called after every decision with the env (before its step), the observation acted on, the
 action and the planner; e.g. a trace writer."""
 

@@ -8,7 +8,7 @@ no planner module imports it.
 from __future__ import annotations
 
 from pipeline.grid import observant, planners
-from pipeline.grid.planners import PLANNERS, Planner
+from pipeline.grid.planners import PLANNERS, GridPlanner
 
 MODULES = (planners, observant)  # every module that registers planners
 
@@ -18,7 +18,7 @@ def planner_names() -> list[str]:
     return list(PLANNERS)
 
 
-def make_planner(name: str) -> Planner:
+def make_planner(name: str) -> GridPlanner:
     """A fresh planner of the registered ``name``."""
     try:
         return PLANNERS[name]()

@@ -28,7 +28,7 @@ from pipeline.core.errors import SchemaError
 from pipeline.formats.trace import TOPICS, TraceMeta, TraceWriter, schema_text
 from pipeline.grid.env import ACTION_NAMES, WAIT, GridEnv, Instance, Observation
 from pipeline.grid.maps import GridMap
-from pipeline.grid.planners import Planner
+from pipeline.grid.planners import GridPlanner
 from pipeline.grid.protocol import run_episode
 
 GRID_START = datetime(2000, 1, 1)
@@ -128,7 +128,7 @@ class TraceRecorder:
         self.previous = WAIT
         self.horizon = 0
 
-    def __call__(self, env: GridEnv, obs: Observation, action: int, planner: Planner) -> None:
+    def __call__(self, env: GridEnv, obs: Observation, action: int, planner: GridPlanner) -> None:
         step = len(self.messages)
         width = env.shape[1]
         self.horizon = env.horizon

@@ -12,7 +12,7 @@ from pipeline.grid.astar import SCALE, WALL, astar, search_buffers
 from pipeline.grid.costed import PRIOR_NONE, cell_costs, cell_stats, observe_window
 from pipeline.grid.env import DOWN, LEFT, RIGHT, UP, WAIT, Instance, Observation
 from pipeline.grid.maps import grid_map, procedural_map
-from pipeline.grid.planners import Planner
+from pipeline.grid.planners import GridPlanner
 from pipeline.grid.protocol import run_episode
 from pipeline.grid.registry import make_planner
 from pipeline.grid.tune import configured
@@ -122,7 +122,7 @@ def test_does_not_go_back_and_forth_between_two_routes() -> None:
     shut = CORRIDOR.blocked.copy()
     shut[0, 5] = True
 
-    def reversals(planner: Planner | str) -> int:
+    def reversals(planner: GridPlanner | str) -> int:
         p = make_planner(planner) if isinstance(planner, str) else planner
         p.reset(CORRIDOR.shape, goal)
         pos, moves = (0, 0), []

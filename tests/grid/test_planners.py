@@ -16,7 +16,7 @@ from pipeline.grid.astar import (
 )
 from pipeline.grid.env import DOWN, LEFT, RIGHT, UP, WAIT, GridEnv, Instance, Observation
 from pipeline.grid.maps import SCALED_MAPS, grid_map, load_scaled_maps, procedural_map
-from pipeline.grid.planners import PLANNERS, Planner, register_planner
+from pipeline.grid.planners import PLANNERS, GridPlanner, register_planner
 from pipeline.grid.protocol import run_episode
 from pipeline.grid.registry import make_planner, planner_names
 
@@ -191,7 +191,7 @@ def test_registry_makes_planners_by_name_and_takes_new_ones() -> None:
         make_planner("nope")
 
     @register_planner("test-always-right")
-    class AlwaysRight(Planner):
+    class AlwaysRight(GridPlanner):
         def reset(self, shape: tuple[int, int], goal: tuple[int, int]) -> None:
             self.seen = 0
 
@@ -219,7 +219,7 @@ def test_costs_kept_up_to_date_where_memory_changes_equal_the_whole_map(name: st
     m = procedural_map(40, 40, 0.15, seed=3)
     checked = 0
 
-    def same(env: GridEnv, obs: Observation, action: int, planner: Planner) -> None:
+    def same(env: GridEnv, obs: Observation, action: int, planner: GridPlanner) -> None:
         nonlocal checked
         full = np.zeros(env.shape, np.int32)
         unit_costs(planner.memory, full)  # type: ignore[attr-defined]
