@@ -223,18 +223,23 @@ def unit_costs(memory: NDArray[np.uint8], out: NDArray[np.int32], r0: int = 0, r
 
 
 @numba.njit(cache=True)
+def window_span(r: int, c: int, d: int, h: int, w: int) -> tuple[int, int, int, int]:
+    """The rows i0..i1 and columns j0..j1 (ends exclusive) of a d x d window centred on (r, c)
+    that lie on an h x w map; window cell (i, j) is map cell (r - d // 2 + i, c - d // 2 + j)."""
+    rad = d // 2
+    return max(rad - r, 0), min(h - r + rad, d), max(rad - c, 0), min(w - c + rad, d)
+
+
+@numba.njit(cache=True)
 def remember_blocked(memory: NDArray[np.uint8], window: NDArray[np.bool_], r: int, c: int) -> None:
     """A*'s memory: every cell of the window (centred on (r, c)) seen blocked stays blocked."""
     h, w = memory.shape
     rad = window.shape[0] // 2
-    for i in range(window.shape[0]):
-        mr = r - rad + i
-        if mr < 0 or mr >= h:
-            continue
-        for j in range(window.shape[1]):
-            mc = c - rad + j
-            if 0 <= mc < w and window[i, j]:
-                memory[mr, mc] = 1
+    i0, i1, j0, j1 = window_span(r, c, window.shape[0], h, w)
+    for i in range(i0, i1):
+        for j in range(j0, j1):
+            if window[i, j]:
+                memory[r - rad + i, c - rad + j] = 1
 
 
 @numba.njit(cache=True)
@@ -250,14 +255,11 @@ def _see_window(
     before and blocked now is tagged stochastic. Both SA* rules start so."""
     h, w = memory.shape
     rad = window.shape[0] // 2
-    for i in range(window.shape[0]):
+    i0, i1, j0, j1 = window_span(r, c, window.shape[0], h, w)
+    for i in range(i0, i1):
         mr = r - rad + i
-        if mr < 0 or mr >= h:
-            continue
-        for j in range(window.shape[1]):
+        for j in range(j0, j1):
             mc = c - rad + j
-            if mc < 0 or mc >= w:
-                continue
             if window[i, j]:
                 if seen_free[mr, mc]:
                     tagged[mr, mc] = 1

@@ -15,7 +15,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.grid.astar import SCALE, WALL
+from pipeline.grid.astar import SCALE, WALL, window_span
 
 PRIOR_WALL = -1.0  # prior_p: earlier episodes never saw the cell free
 PRIOR_NONE = -2.0  # prior_p: nothing known of the cell
@@ -62,14 +62,11 @@ def observe_window(
     """Fold the window (centred on (r, c)) seen at time ``t`` into the statistics."""
     h, w = last_seen.shape
     rad = window.shape[0] // 2
-    for i in range(window.shape[0]):
+    i0, i1, j0, j1 = window_span(r, c, window.shape[0], h, w)
+    for i in range(i0, i1):
         mr = r - rad + i
-        if mr < 0 or mr >= h:
-            continue
-        for j in range(window.shape[1]):
+        for j in range(j0, j1):
             mc = c - rad + j
-            if mc < 0 or mc >= w:
-                continue
             last_seen[mr, mc] = t
             n_seen[mr, mc] += 1
             if window[i, j]:
