@@ -7,11 +7,12 @@
 -- 0.5 ^ (age_days / $half_life_days) when $half_life_days is not null (null: all data equal).
 -- age_days counts back from the newest traversal in the table. Rows sorted for reproducible fits.
 
+-- The columns are listed once, in the output's order; exit_ns only dates the rows.
 with traversals as (
     select
+        arc,
         trace,
         event,
-        arc,
         weight,
         exit_ns,
         ct_s,
@@ -57,21 +58,7 @@ aged as (
 
 final as (
     select
-        arc,
-        trace,
-        event,
-        weight,
-        ct_s,
-        day_of_week,
-        speed_cm_s,
-        prior_arc,
-        goal,
-        year,
-        month,
-        date,
-        support,
-        support_share,
-        age_days,
+        * exclude (exit_ns),
         support_share * case
             when $half_life_days::double is null then 1.0
             else pow(0.5, age_days / $half_life_days::double)
