@@ -21,6 +21,7 @@ from pipeline.studies.evaluate import evaluate_recovery
 from pipeline.studies.learning import learning_report
 from tests import lobby_events
 
+REPORTS = ("recovery", "learning", "grid")
 # The grid testbed's summary format (pipeline/grid/protocol.py): one row per (k, planner, versus).
 GRID = {
     "maps": ["m1", "m2"],
@@ -44,6 +45,15 @@ GRID = {
         )
     ],
 }
+
+
+def build(dp: DataPaths, out: Path, reports: dict[str, Path] | Path) -> list[Path]:
+    """build_report with the JSON reports: as json_reports gives them, or one path for all three
+    (a missing or foreign file: the pages get their notices)."""
+    given = reports if isinstance(reports, dict) else dict.fromkeys(REPORTS, reports)
+    return build_report(
+        dp, out, recovery=given["recovery"], learning=given["learning"], grid=given["grid"]
+    )
 
 
 @pytest.fixture(scope="session")
@@ -86,11 +96,5 @@ def report_dir(
 ) -> Path:
     """The report of the trained small dataset with every JSON report present."""
     out = tmp_path_factory.mktemp("report-html")
-    build_report(
-        trained_small,
-        out,
-        recovery=json_reports["recovery"],
-        learning=json_reports["learning"],
-        grid=json_reports["grid"],
-    )
+    build(trained_small, out, json_reports)
     return out

@@ -23,9 +23,10 @@ from pipeline.formats.catalog import dataset_world
 from pipeline.grid.maps import procedural_map
 from pipeline.grid.protocol import run_protocol
 from pipeline.grid.results import build_report as grid_json
-from pipeline.interfaces.report.build import build_report, default_situations, grid_page
+from pipeline.interfaces.report.build import default_situations, grid_page
 from pipeline.interfaces.report.viewer import CLOUD_STEPS
 from pipeline.model.world import load_world, parse_world
+from tests.interfaces.report.conftest import build
 
 PAGES = (
     "index.html",
@@ -154,13 +155,7 @@ def test_lunch_makes_the_lobby_expensive_on_the_map(report_dir: Path) -> None:
 def test_rebuild_is_byte_identical(
     trained_small: DataPaths, json_reports: dict[str, Path], report_dir: Path, tmp_path: Path
 ) -> None:
-    build_report(
-        trained_small,
-        tmp_path,
-        recovery=json_reports["recovery"],
-        learning=json_reports["learning"],
-        grid=json_reports["grid"],
-    )
+    build(trained_small, tmp_path, json_reports)
     for page in html_files(report_dir):
         assert (tmp_path / page.name).read_bytes() == page.read_bytes(), page.name
 
@@ -169,31 +164,19 @@ def test_missing_reports_get_a_notice_not_a_failure(
     trained_small: DataPaths, tmp_path: Path
 ) -> None:
     out = tmp_path / "out"
-    build_report(
-        trained_small,
-        out,
-        recovery=tmp_path / "none.json",
-        learning=tmp_path / "none.json",
-        grid=tmp_path / "none.json",
-    )
+    build(trained_small, out, tmp_path / "none.json")
     assert "make eval" in (out / "recovery.html").read_text()
     assert "not computed yet" in (out / "benefit.html").read_text()
     assert "make grid-eval" in (out / "grid.html").read_text()
     other = tmp_path / "other.json"
     other.write_bytes(orjson.dumps({"paper": {"viterbi": {}}}))
-    build_report(trained_small, out, recovery=other, learning=other, grid=other)
+    build(trained_small, out, other)
     assert "no figures for dataset" in (out / "recovery.html").read_text()
 
 
 def test_stale_arc_pages_are_removed(trained_small: DataPaths, tmp_path: Path) -> None:
     (tmp_path / "arc-9999.html").write_text("old")
-    build_report(
-        trained_small,
-        tmp_path,
-        recovery=tmp_path / "x",
-        learning=tmp_path / "x",
-        grid=tmp_path / "x",
-    )
+    build(trained_small, tmp_path, tmp_path / "x")
     assert not (tmp_path / "arc-9999.html").exists()
 
 
@@ -240,9 +223,7 @@ def test_strings_from_logs_and_world_files_are_escaped(
     evil_dataset: DataPaths, tmp_path: Path
 ) -> None:
     out = tmp_path / "report"
-    build_report(
-        evil_dataset, out, recovery=tmp_path / "x", learning=tmp_path / "x", grid=tmp_path / "x"
-    )
+    build(evil_dataset, out, tmp_path / "x")
     escaped = "&lt;script&gt;alert(1)&lt;/script&gt;"
     dataset = (out / "dataset.html").read_text()
     assert f"{escaped}.mcap" in dataset and "bad &lt;b&gt;header&lt;/b&gt;" in dataset
