@@ -172,6 +172,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _keyed_report_options(s: argparse.ArgumentParser, example: str) -> None:
+    """--out and --key of a command whose figures go under the dataset's key (_merge_into)."""
+    s.add_argument("--out", help=f"JSON report to add this dataset's figures to (e.g. {example})")
+    s.add_argument("--key", help="the dataset's key in that report (default: the data folder)")
+
+
 def _dump(obj: object) -> str:
     """``obj`` as the project's JSON text (pipeline.core.atomic.json_bytes), without the
     final newline that print adds."""
@@ -501,10 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=cmd_compact)
 
     s = sub.add_parser("eval", help="recovery accuracy against the truth channel")
-    s.add_argument(
-        "--out", help="JSON report to add this dataset's figures to (e.g. reports/recovery.json)"
-    )
-    s.add_argument("--key", help="the dataset's key in that report (default: the data folder)")
+    _keyed_report_options(s, "reports/recovery.json")
     s.add_argument("--jobs", type=positive_int, default=1, help="worker processes")
     s.add_argument(
         "--evidence",
@@ -597,10 +600,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=cmd_loop)
 
     s = sub.add_parser("learning", help="what the learned costs are worth -> learning.json")
-    s.add_argument(
-        "--out", help="JSON report to add this dataset's figures to (e.g. reports/learning.json)"
-    )
-    s.add_argument("--key", help="the dataset's key in that report (default: the data folder)")
+    _keyed_report_options(s, "reports/learning.json")
     s.add_argument("--tasks", type=int, default=2000, help="simulated tasks (2000)")
     s.add_argument("--repeats", type=int, default=2, help="runs of each task, other seeds (2)")
     s.add_argument(
