@@ -25,13 +25,14 @@ import polars as pl
 import scipy.sparse as sp
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))  # tests.beliefs filters the run
 from common import machine
 
 from pipeline.core import paths
 from pipeline.model.pomdp import FORWARD, LEFT, N_OBS, RIGHT, STOP, Model, compile_world
 from pipeline.model.world import World, load_world, parse_world
-from pipeline.stages import simulate as sim
 from pipeline.stages import viterbi as vt
+from tests.beliefs import filtered_beliefs, steps_frame
 
 
 def grid_world_text(n: int = 10, spacing: int = 12) -> str:
@@ -239,32 +240,10 @@ def end_to_end(model: Model, n_steps: int, rng: np.random.Generator) -> None:
     """The whole stage on a filtered trace: forward pass, back-tracks, runs table."""
     truth, acts, obs = sample_trace(model, n_steps, rng)
     S = model.n_states
-    b = np.full(S, 0.2 / S)
-    b[truth[0]] += 0.8
-    b = b * model.obs_lik[:, obs[0]]
-    b /= b.sum()
-    frames = []
-    for k in range(n_steps):
-        if k:
-            b = sim.updated_belief(sim.kinematics(model), model, b, int(acts[k]), int(obs[k]))
-        st, p = (np.asarray(x) for x in sim.sparse_belief(b))
-        frames.append(
-            pl.DataFrame(
-                {
-                    "step": np.full(st.size, k, dtype=np.int32),
-                    "state": st.astype(np.int32),
-                    "prob": p.astype(np.float32),
-                }
-            )
-        )
-    beliefs = pl.concat(frames)
-    steps = pl.DataFrame(
-        {
-            "step": np.arange(n_steps, dtype=np.int32),
-            "action": acts.astype(np.int8),
-            "observation": obs.astype(np.int8),
-        }
-    )
+    prior = np.full(S, 0.2 / S)
+    prior[truth[0]] += 0.8
+    beliefs = filtered_beliefs(model, prior, acts, obs)
+    steps = steps_frame(acts, obs)
     b0 = beliefs.filter(pl.col("step") == 0)
     t_fwd = best_of(
         lambda: vt.trellis(model, acts, obs, b0["state"].to_numpy(), b0["prob"].to_numpy()), 3

@@ -14,8 +14,8 @@ from hmmlearn.hmm import CategoricalHMM
 from pipeline.core.errors import SchemaError
 from pipeline.model.pomdp import FORWARD, LEFT, N_OBS, RIGHT, STOP, Model, compile_world
 from pipeline.model.world import load_world
-from pipeline.stages import simulate as sim
 from pipeline.stages import viterbi as vt
+from tests.beliefs import filtered_beliefs, steps_frame
 
 
 @dataclass(frozen=True)
@@ -59,39 +59,6 @@ def sample_trace(model: Model, n_steps: int, seed: int) -> Trace:
         steps_frame(actions, obs),
         filtered_beliefs(model, prior, np.array(actions), np.array(obs)),
     )
-
-
-def steps_frame(actions: list[int] | np.ndarray, obs: list[int] | np.ndarray) -> pl.DataFrame:
-    return pl.DataFrame(
-        {
-            "step": np.arange(len(actions), dtype=np.int32),
-            "action": np.asarray(actions, dtype=np.int8),
-            "observation": np.asarray(obs, dtype=np.int8),
-        }
-    )
-
-
-def filtered_beliefs(
-    model: Model, prior: np.ndarray, actions: np.ndarray, obs: np.ndarray
-) -> pl.DataFrame:
-    """The logged beliefs of a trace: the Bayes filter, sparsified as the logger does."""
-    b = prior * model.obs_lik[:, obs[0]]
-    b /= b.sum()
-    frames = []
-    for k in range(actions.size):
-        if k:
-            b = sim.updated_belief(sim.kinematics(model), model, b, int(actions[k]), int(obs[k]))
-        st, p = (np.asarray(x) for x in sim.sparse_belief(b))
-        frames.append(
-            pl.DataFrame(
-                {
-                    "step": np.full(st.size, k, dtype=np.int32),
-                    "state": st.astype(np.int32),
-                    "prob": p.astype(np.float32),
-                }
-            )
-        )
-    return pl.concat(frames)
 
 
 def dense_log_trans(model: Model) -> list[np.ndarray]:
