@@ -14,7 +14,8 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.interfaces.cli import main
 from pipeline.wiring import run
-from pipeline.wiring.run import Settings, process_traces
+from pipeline.wiring.run import Settings
+from tests.data import processed
 
 
 def _views(dp: DataPaths, layer: str) -> dict[str, pa.Table]:
@@ -54,11 +55,7 @@ def _process(dp: DataPaths) -> None:
 @pytest.fixture
 def grown(small_raw: Path, tmp_path: Path) -> DataPaths:
     """Four of the small traces processed, compacted into leaves of at most two traces."""
-    dp = DataPaths(tmp_path / "d")
-    dp.raw.mkdir(parents=True)
-    for f in sorted(small_raw.glob("*.mcap"))[:4]:
-        shutil.copy2(f, dp.raw / f.name)
-    process_traces(dp, sorted(dp.raw.glob("*.mcap")), Settings(), progress=False)
+    dp = processed(small_raw, tmp_path / "d", 4)
     compact.compact(dp, leaf_traces=2)  # a rebuild: 4 traces in 2+ leaves
     return dp
 

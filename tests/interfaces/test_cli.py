@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import os
 import resource
-import shutil
 import signal
 import subprocess
 import sys
@@ -20,6 +19,7 @@ from pipeline.core.paths import REPO, DataPaths
 from pipeline.interfaces import sql_shell
 from pipeline.interfaces.cli import main
 from pipeline.interfaces.sql_shell import QueryFailed
+from tests.data import copy_raw
 
 LONG = "select count(*) from range(100000000000) as a, range(10) as b"
 
@@ -104,10 +104,7 @@ def test_a_full_disk_is_one_line(small_dataset: DataPaths, small_raw: Path, tmp_
     )  # fmt: skip
     assert got.returncode == 1 and got.stderr.count("\n") == 1, got.stderr
     assert got.stderr.startswith("sitcost: ") and "File too large" in got.stderr
-    root = tmp_path / "d"
-    (root / "raw").mkdir(parents=True)
-    for f in sorted(small_raw.glob("*.mcap"))[:1]:
-        shutil.copy2(f, root / "raw" / f.name)
+    root = copy_raw(small_raw, tmp_path / "d", 1).root
     got = _sitcost(root, "process", limit=4 * 1024)
     assert got.returncode == 1 and "Traceback" not in got.stderr
     last = got.stderr.splitlines()[-1]

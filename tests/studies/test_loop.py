@@ -2,24 +2,18 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
-from pipeline.core.paths import DataPaths
 from pipeline.formats.trace import read_trace
 from pipeline.model.costs import CostLookup
 from pipeline.model.datasets import load_recipe
 from pipeline.stages.train import train_all
 from pipeline.studies.loop import learning_loop
-from pipeline.wiring.run import Settings, process_traces
+from tests.data import processed
 
 
 def test_a_round_adds_traces_planned_with_learned_costs(small_raw: Path, tmp_path: Path) -> None:
-    dp = DataPaths(tmp_path / "d")
-    dp.raw.mkdir(parents=True)
-    for f in sorted(small_raw.glob("*.mcap"))[:4]:
-        shutil.copy2(f, dp.raw / f.name)
-    process_traces(dp, sorted(dp.raw.glob("*.mcap")), Settings(), progress=False)
+    dp = processed(small_raw, tmp_path / "d", 4)
     train_all(dp, min_events=5)
     before = dp.costs.read_bytes()
     recipe = load_recipe("default")

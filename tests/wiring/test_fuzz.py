@@ -10,7 +10,6 @@ tries N new ones. The count of inputs tried and their outcomes is printed at the
 from __future__ import annotations
 
 import os
-import shutil
 import struct
 from collections import Counter
 from collections.abc import Iterator
@@ -25,6 +24,7 @@ from pipeline.core import tables
 from pipeline.core.manifest import read_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.wiring.run import Settings, process_traces, prune_vanished
+from tests.data import processed
 from tests.hostile import record_offsets, rewrite_trace
 
 EXAMPLES = int(os.environ.get("SITCOST_FUZZ_EXAMPLES", "8"))
@@ -36,11 +36,7 @@ GOOD = 2  # good traces processed beside each fuzzed one
 @pytest.fixture(scope="module")
 def base(small_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[DataPaths]:
     """A data root with GOOD processed traces; each example adds and then removes one file."""
-    dp = DataPaths(tmp_path_factory.mktemp("fuzz") / "d")
-    dp.raw.mkdir(parents=True)
-    for f in sorted(small_raw.glob("*.mcap"))[:GOOD]:
-        shutil.copy2(f, dp.raw / f.name)
-    process_traces(dp, sorted(dp.raw.glob("*.mcap")), Settings(), progress=False)
+    dp = processed(small_raw, tmp_path_factory.mktemp("fuzz") / "d", GOOD)
     yield dp
     total = sum(TRIED.values())
     print(

@@ -28,15 +28,8 @@ from pipeline.model.datasets import RunSpec
 from pipeline.model.world import load_world
 from pipeline.stages.simulate import simulate_trace
 from pipeline.wiring.run import Settings, process_traces
+from tests.data import copy_raw as _copy_raw
 from tests.hostile import chunk_offsets, rewrite_trace
-
-
-def _copy_raw(small_raw: Path, root: Path, n: int | None = None) -> DataPaths:
-    dp = DataPaths(root)
-    dp.raw.mkdir(parents=True)
-    for f in sorted(small_raw.glob("*.mcap"))[:n]:
-        shutil.copy2(f, dp.raw / f.name)
-    return dp
 
 
 def _outputs(dp: DataPaths) -> dict[str, bytes]:
