@@ -114,7 +114,8 @@ def read_partition(table: str, table_dir: Path, trace: str) -> pl.DataFrame:
     except (OSError, pa.ArrowInvalid) as exc:
         raise SchemaError(f"{path}: cannot read Parquet ({exc})") from exc
     if not got.schema.equals(schema(table)):
-        raise SchemaError(f"{path}: schema {got.schema} differs from the declared {table}")
+        have = ", ".join(f"{f.name} {f.type}" for f in got.schema)  # one line, unlike to_string
+        raise SchemaError(f"{path}: schema ({have}) differs from the declared {table}")
     out = pl.from_arrow(got)
     assert isinstance(out, pl.DataFrame)
     return out
