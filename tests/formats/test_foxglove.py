@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +16,8 @@ from pipeline.core import paths
 from pipeline.formats import foxglove
 from pipeline.formats.trace import TOPICS, schema_text
 from tests import lobby_events as le
+from tests.foxglove_js import JS, installed, read_with_foxglove
 
-JS = Path(__file__).resolve().parents[1] / "js"
 SCALARS = {"boolean", "string", "number", "integer"}
 
 
@@ -109,20 +108,11 @@ def test_foxglove_typescript_reader_validates_every_well_known_message(small_raw
     node = shutil.which("node")
     if node is None:
         pytest.skip("node is not installed: Foxglove's TypeScript reader cannot run")
-    assert (JS / "node_modules" / "@mcap" / "core").is_dir(), (
+    assert installed(), (
         f"run `npm ci --prefix {JS}` (make test does it) to install Foxglove's libraries"
     )
-    files = sorted(str(p) for p in small_raw.glob("*.mcap"))
-    done = subprocess.run(
-        [node, str(JS / "read_traces.mjs"), *files],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=JS,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    got = json.loads(done.stdout)
+    files = sorted(small_raw.glob("*.mcap"))
+    got = read_with_foxglove(node, files)
     assert got["files"] == len(files)
     counts = got["messages"]
     n_steps = counts["sitcost.Belief"]

@@ -3,9 +3,7 @@ metadata keys; and the scene of the costs through a day, as Foxglove reads it.""
 
 from __future__ import annotations
 
-import json
 import shutil
-import subprocess
 from datetime import UTC, date, datetime
 from pathlib import Path
 from typing import Any
@@ -36,8 +34,7 @@ from pipeline.model.planner import arc_time_s
 from pipeline.model.world import parse_world
 from pipeline.stages.train import train_all
 from tests import lobby_events as le
-
-JS = Path(__file__).resolve().parents[1] / "js"
+from tests.foxglove_js import installed, read_with_foxglove
 
 
 def test_graph_has_the_fields_nav2_reads(tmp_path: Path) -> None:
@@ -163,17 +160,8 @@ def test_scene_through_a_day_turns_the_lobby_red_at_lunch(
         got = [(m.log_time, c.topic) for _, c, m in make_reader(f).iter_messages()]
     assert got == [(t, SCENE_TOPIC) for t, _ in msgs]
     node = shutil.which("node")
-    if node is not None and (JS / "node_modules" / "@mcap" / "core").is_dir():
-        done = subprocess.run(
-            [node, str(JS / "read_traces.mjs"), str(out)],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            cwd=JS,
-            check=False,
-        )
-        assert done.returncode == 0, done.stderr
-        assert json.loads(done.stdout)["messages"] == {"foxglove.SceneUpdate": 96}
+    if node is not None and installed():
+        assert read_with_foxglove(node, [out])["messages"] == {"foxglove.SceneUpdate": 96}
 
 
 def test_a_dst_day_has_its_real_length() -> None:
