@@ -7,11 +7,15 @@ For each N it times, in the same run, on the compacted layer (db.connect), on th
 (only up to --staging-max traces: it opens every partition) and on the baseline (the same rows,
 one Parquet file per table):
 the events group-by, a one-trace filter, a beliefs aggregate, the training query, opening the
-SQL shell; then a no-op ``make process``, and adding one trace (``make process``: all stages and
-the compaction). Targets at 100,000 traces: every query within 2x of the baseline, the no-op
-make under 5 s, adding a trace under 10 s. Also the disk of the compacted layer vs staging.
-Run: ``python bench/bench_fleet.py --sizes 1000,10000 [--source data/default]`` after
-``make data process``; needs about 45 KiB of new disk and 10 inodes per trace.
+SQL shell; then ``make process`` once (it writes the processed index, or reads it), a no-op
+``make process``, adding one trace (``make process``: all stages and the compaction) and
+removing it again. Wall and CPU seconds (make and its children): on a shared machine the CPU
+time is what the work costs. Targets at 100,000 traces: every query within 2x of the baseline,
+the no-op make under 5 s, adding a trace under 10 s. Also the disk of the compacted layer vs
+staging. Run: ``python bench/bench_fleet.py --sizes 1000,10000 [--source data/default]
+[--jobs 2] [--cache data/bench-cache]`` after ``make data process``; needs about 45 KiB of new
+disk and 10 inodes per trace. With --cache the datasets (and baselines) are kept and the next
+run starts from them (the dataset as built: the added trace is removed again).
 """
 
 from __future__ import annotations
