@@ -1,22 +1,27 @@
 """Fleet-scale tables (issue 16): the compacted layer against one Parquet file per table.
 
 Builds synthetic datasets of N traces from a processed dataset's real partitions: every staging
-partition, raw file and manifest of trace ``syn-<i>`` is a hard link to those of source trace
-``i mod S`` (the traces row is rewritten so that it names its own raw file), then compacts them.
+partition and raw file of trace ``syn-<i>`` is a hard link to those of source trace ``i mod S``
+(its traces row and manifests are written anew: they name its file and id), then compacts them.
 For each N it times, in the same run, on the compacted layer (db.connect), on the staging layer
 (only up to --staging-max traces: it opens every partition) and on the baseline (the same rows,
 one Parquet file per table):
 the events group-by, a one-trace filter, a beliefs aggregate, the training query, opening the
-SQL shell; then a no-op ``make process``, and adding one trace (``make process``: all stages and
-the compaction). Targets at 100,000 traces: every query within 2x of the baseline, the no-op
-make under 5 s, adding a trace under 10 s. Also the disk of the compacted layer vs staging.
-Run: ``python bench/bench_fleet.py --sizes 1000,10000 [--source data/default]`` after
-``make data process``; needs about 45 KiB of new disk and 10 inodes per trace.
+SQL shell; then ``make process`` once (it writes the processed index, or reads it), a no-op
+``make process``, adding one trace (``make process``: all stages and the compaction) and
+removing it again. Wall and CPU seconds (make and its children): on a shared machine the CPU
+time is what the work costs. Targets at 100,000 traces: every query within 2x of the baseline,
+the no-op make under 5 s, adding a trace under 10 s. Also the disk of the compacted layer vs
+staging. Run: ``python bench/bench_fleet.py --sizes 1000,10000 [--source data/default]
+[--jobs 2] [--cache data/bench-cache]`` after ``make data process``; needs about 45 KiB of new
+disk and 10 inodes per trace. With --cache the datasets (and baselines) are kept and the next
+run starts from them (the dataset as built: the added trace is removed again).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import resource
 import shutil
@@ -34,10 +39,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import best_of, machine
 
 from pipeline.core import tables
+from pipeline.core.manifest import Manifest, read_manifest, write_manifest
 from pipeline.core.paths import REPO, DataPaths
 from pipeline.formats import compact, db
 from pipeline.interfaces.sql_shell import open_readonly
-from pipeline.wiring.run import STAGES
+from pipeline.wiring.index import index_file
+from pipeline.wiring.run import STAGES, local_mapper
 
 QUERIES = {
     "events group-by": "select arc, count(*) as n, avg(weight) as w from events group by arc",
@@ -47,10 +54,15 @@ QUERIES = {
 
 
 def build(source: DataPaths, root: Path, n: int) -> DataPaths:
-    """N synthetic traces hard-linked from the source's partitions, raw files and manifests."""
+    """N synthetic traces hard-linked from the source's partitions and raw files, with their own
+    traces rows and manifests (naming their raw file and id)."""
     dp = DataPaths(root)
     srcs = sorted(p.name.removeprefix("trace=") for p in source.traces.glob("trace=*"))
     rows = {s: pq.read_table(tables.partition_file(source.traces, s)) for s in srcs}
+    manifests: dict[tuple[str, str], Manifest | None] = {}
+    dp.worlds.mkdir(parents=True, exist_ok=True)
+    for w in source.worlds.glob("*.yaml"):  # the stored worlds the later stages read
+        os.link(w, dp.worlds / w.name)
     for i in range(n):
         src, trace = srcs[i % len(srcs)], f"syn-{i:06d}"
         for table in compact.TABLES:
@@ -65,10 +77,10 @@ def build(source: DataPaths, root: Path, n: int) -> DataPaths:
         pq.write_table(row, out, compression="zstd")
         dp.raw.mkdir(parents=True, exist_ok=True)
         os.link(source.raw / f"{src}.mcap", dp.raw / f"{trace}.mcap")
-        for stage in STAGES:
-            m = dp.manifest(stage, trace)
-            m.parent.mkdir(parents=True, exist_ok=True)
-            os.link(source.manifest(stage, src), m)
+        for stage in STAGES:  # its own manifests: a manifest names its trace
+            m = manifests.setdefault((stage, src), read_manifest(source, stage, src))
+            assert m is not None, f"{src}: no {stage} manifest"
+            write_manifest(dp, dataclasses.replace(m, trace=trace))
     return dp
 
 
@@ -76,8 +88,6 @@ def baseline(dp: DataPaths, out: Path) -> duckdb.DuckDBPyConnection:
     """The compacted rows of every table in one Parquet file each (in the same order and row
     groups), and views over them."""
     out.mkdir(parents=True, exist_ok=True)
-    con = duckdb.connect(":memory:")
-    con.execute("set TimeZone = 'UTC'")
     for table in compact.TABLES:
         # written leaf by leaf: 100,000 traces' beliefs do not fit in memory at once; the same
         # row groups as the segments, so the comparison is of file counts alone
@@ -86,9 +96,18 @@ def baseline(dp: DataPaths, out: Path) -> duckdb.DuckDBPyConnection:
         ) as w:
             for f in compact.table_files(dp, table):
                 w.write_table(pq.read_table(f), row_group_size=compact.ROW_GROUP)
-        con.sql(
-            "select * from read_parquet($f)", params={"f": str(out / f"{table}.parquet")}
-        ).create_view(table)
+    return baseline_views(out)
+
+
+def baseline_views(folder: Path) -> duckdb.DuckDBPyConnection:
+    """Views over the single files, and the views over the tables that db.connect adds."""
+    con = duckdb.connect(":memory:")
+    con.execute("set TimeZone = 'UTC'")
+    for table in compact.TABLES:
+        f = str(folder / f"{table}.parquet")
+        con.sql("select * from read_parquet($f)", params={"f": f}).create_view(table)
+    for name in db.STAGING:
+        con.sql(db.sql_text(name)).create_view(name)
     return con
 
 
@@ -133,19 +152,31 @@ def disk(folder: Path) -> tuple[int, int]:
     return size, count
 
 
-def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int) -> None:
+def run_size(
+    source: DataPaths, tmp: Path, n: int, staging_max: int, cached: bool, jobs: int
+) -> None:
     root = tmp / f"fleet-{n}"
-    t0 = time.perf_counter()
-    dp = build(source, root, n)
-    t_build = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = compact.compact(dp)
-    t_compact = time.perf_counter() - t0
-    print(
-        f"\n== {n} traces: built in {t_build:.1f} s, first (full) compaction {t_compact:.1f} s, "
-        f"{res.leaves_written} leaves"
-    )
-    base = timed_queries(baseline(dp, tmp / f"single-{n}"))
+    single = tmp / f"single-{n}"
+    built = root / ".bench-built"
+    dp = DataPaths(root)
+    if cached and built.exists():
+        print(f"\n== {n} traces: reused the dataset built and compacted in {built.read_text()}")
+        con = baseline_views(single)
+    else:
+        shutil.rmtree(root, ignore_errors=True)
+        t0 = time.perf_counter()
+        dp = build(source, root, n)
+        t_build = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = compact.compact(dp, mapper=local_mapper(jobs))
+        t_compact = time.perf_counter() - t0
+        print(
+            f"\n== {n} traces: built in {t_build:.1f} s, first (full) compaction "
+            f"{t_compact:.1f} s on {jobs} processes, {res.leaves_written} leaves"
+        )
+        con = baseline(dp, single)
+        built.write_text(f"{t_build:.1f} s (build) and {t_compact:.1f} s (first compaction)")
+    base = timed_queries(con)
     ours = timed_queries(db.connect(dp))
     staged = timed_queries(db.connect(dp, "staging")) if n <= staging_max else {}
     for name in base:
@@ -157,28 +188,35 @@ def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int) -> None:
             f"({ours[name] / base[name]:5.2f}x){extra}"
         )
     t_open = best_of(lambda: open_readonly(dp).sql("select 1").fetchall())
-    t_open_base = best_of(lambda: baseline_open(tmp / f"single-{n}"))
+    t_open_base = best_of(lambda: baseline_open(single))
     print(
         f"  {'open the SQL shell':18} single file {t_open_base:8.4f} s  compacted "
         f"{t_open:8.4f} s ({t_open / t_open_base:5.2f}x)"
     )
-    t_first, c_first = make(root, "process")  # checks every manifest once; then stamps
+    (root / ".stamps" / "processed").unlink(missing_ok=True)  # make runs sitcost process
+    fresh = not index_file(dp).exists()
+    t_first, c_first = make(root, "process")
     t_noop, c_noop = min(make(root, "process") for _ in range(2))
     print(
-        f"  make process: first {t_first:.1f} s wall / {c_first:.1f} s CPU (every manifest "
-        f"read), no-op {t_noop:.2f} s wall / {c_noop:.2f} s CPU"
+        f"  make process: first {t_first:.1f} s wall / {c_first:.1f} s CPU "
+        f"({'every manifest read, the processed index written' if fresh else 'from the index'})"
+        f", no-op {t_noop:.2f} s wall / {c_noop:.2f} s CPU"
     )
     src = sorted(source.raw.glob("*.mcap"))[0]
     # a copy (a new file with its own mtime) whose id falls inside a full leaf: the leaf's
     # traces are rewritten, as for the worst case of a fleet's new trace
-    new = f"syn-{n // 2:06d}b"
-    shutil.copy(src, root / "raw" / f"{new}.mcap")
+    new = root / "raw" / f"syn-{n // 2:06d}b.mcap"
+    shutil.copy(src, new)
     t_add, c_add = make(root, "process")
-    assert new in compact.traces(dp)
+    assert new.stem in compact.traces(dp)
     print(
         f"  add one trace (make process: stages + compaction): {t_add:.1f} s wall / "
         f"{c_add:.1f} s CPU"
     )
+    new.unlink()  # and back to the dataset as built, for the next run
+    t_rm, c_rm = make(root, "process")
+    assert new.stem not in compact.traces(dp)
+    print(f"  remove it again (make process): {t_rm:.1f} s wall / {c_rm:.1f} s CPU")
     c_size, c_files = disk(dp.compact)
     s_size = s_files = 0
     for table in compact.TABLES:
@@ -189,16 +227,13 @@ def run_size(source: DataPaths, tmp: Path, n: int, staging_max: int) -> None:
         f"  disk: compacted {c_size / 2**20:.1f} MiB in {c_files} files, staging "
         f"{s_size / 2**20:.1f} MiB in {s_files} files ({c_size / s_size:.2f}x)"
     )
-    shutil.rmtree(root)
-    shutil.rmtree(tmp / f"single-{n}")
+    if not cached:
+        shutil.rmtree(root)
+        shutil.rmtree(single)
 
 
 def baseline_open(folder: Path) -> None:
-    con = duckdb.connect(":memory:")
-    for table in compact.TABLES:
-        f = str(folder / f"{table}.parquet")
-        con.sql("select * from read_parquet($f)", params={"f": f}).create_view(table)
-    con.sql("select 1").fetchall()
+    baseline_views(folder).sql("select 1").fetchall()
 
 
 def main() -> int:
@@ -207,15 +242,26 @@ def main() -> int:
     ap.add_argument("--sizes", default="1000,10000,100000")
     ap.add_argument("--staging-max", type=int, default=10000)
     ap.add_argument("--tmp", default=str(REPO / "data"), help="where the datasets go (same fs)")
+    ap.add_argument("--jobs", type=int, default=1, help="processes of the first compaction")
+    ap.add_argument(
+        "--cache",
+        help="keep the datasets (and their baselines) in this folder and reuse them next time",
+    )
     args = ap.parse_args()
     source = DataPaths(Path(args.source))
     if not (source.traces.is_dir() and source.raw.is_dir()):
         print(f"{source.root}: not a processed dataset; run `make data process` first")
         return 1
     print(machine())
+    sizes = [int(x) for x in args.sizes.split(",")]
+    if args.cache:
+        Path(args.cache).mkdir(parents=True, exist_ok=True)
+        for n in sizes:
+            run_size(source, Path(args.cache), n, args.staging_max, True, args.jobs)
+        return 0
     with tempfile.TemporaryDirectory(dir=args.tmp, prefix="bench-fleet-") as tmp:
-        for n in (int(x) for x in args.sizes.split(",")):
-            run_size(source, Path(tmp), n, args.staging_max)
+        for n in sizes:
+            run_size(source, Path(tmp), n, args.staging_max, False, args.jobs)
     return 0
 
 

@@ -2,15 +2,19 @@
 
 Each stage of each trace runs only when its manifest is missing or its key (a fingerprint of its
 input and settings) has changed, so a second run does nothing and a new trace costs only its own
-work. Traces are independent; they are processed in a pool of worker processes.
+work. Traces are independent; they are processed in a pool of worker processes. A run first
+checks each trace against the processed index (pipeline.wiring.index: a few stats per trace)
+and sends only the traces whose files changed to the workers.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import stat
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -25,7 +29,7 @@ from pipeline.core import paths, tables
 from pipeline.core.errors import SchemaError, SitcostError, TraceError, UsageError
 from pipeline.core.lock import data_lock
 from pipeline.core.manifest import Manifest, read_manifest, write_manifest
-from pipeline.core.paths import DataPaths
+from pipeline.core.paths import DataPaths, safe_trace_id
 from pipeline.core.workers import parallel_map
 from pipeline.formats import compact
 from pipeline.formats.catalog import stored_world, trace_model, trace_row, trace_zone
@@ -39,6 +43,7 @@ from pipeline.stages.traversals import (
     CellRoutes,
     runs_events,
 )
+from pipeline.wiring import index
 from pipeline.wiring.fingerprint import fingerprint
 
 if TYPE_CHECKING:
@@ -92,13 +97,13 @@ def stage_code(stage: str) -> str:
 
 
 def file_key(path: Path) -> str:
-    if path.is_dir():  # a rosbag2 folder: every file in it
+    st = path.stat()  # one stat: a run checks every raw file with it
+    if stat.S_ISDIR(st.st_mode):  # a rosbag2 folder: every file in it
         return ",".join(
             f"{p.name}:{p.stat().st_size}:{p.stat().st_mtime_ns}"
             for p in sorted(path.iterdir())
             if p.is_file()
         )
-    st = path.stat()
     return f"{st.st_size}:{st.st_mtime_ns}"
 
 
@@ -230,14 +235,24 @@ def settled_events(events: pl.DataFrame, n_steps: int, tail: int) -> pl.DataFram
     return kept.with_columns(pl.int_range(pl.len()).cast(events["event"].dtype).alias("event"))
 
 
-def process_trace(dp: DataPaths, file: Path, settings: Settings) -> list[Manifest]:
-    """Bring one trace's per-trace stages up to date; returns the manifests of what ran."""
+def process_trace(
+    dp: DataPaths, file: Path, settings: Settings, force: bool = False
+) -> list[Manifest]:
+    """Bring one trace's per-trace stages up to date (``force``: run them all); returns the
+    manifests of what ran."""
+    return _process_trace(dp, file, settings, force)[0]
+
+
+def _process_trace(
+    dp: DataPaths, file: Path, settings: Settings, force: bool = False
+) -> tuple[list[Manifest], str]:
+    """process_trace, and the world print its later stages were keyed with ("" if none)."""
     trace = trace_id(file)
     ran: list[Manifest] = []
     key = f"{file_key(file)}|{settings.key('ingest')}"
     m = read_manifest(dp, "ingest", trace)
     # a stage reruns when its key changed, its outputs are gone, or a stage before it reran
-    rerun = not (_fresh(m, key) and m is not None and _outputs_present(dp, m))
+    rerun = force or not (_fresh(m, key) and m is not None and _outputs_present(dp, m))
     world = world_print(dp, trace) if not rerun and m is not None and m.usable else ""
     if rerun or world in (None, "missing"):  # a removed or altered world: restore it
         m = ingest_trace(file, dp, settings.max_inflate)
@@ -270,14 +285,60 @@ def process_trace(dp: DataPaths, file: Path, settings: Settings) -> list[Manifes
             rerun = True
         assert m2 is not None
         m = m2
-    return ran
+    return ran, world or ""
 
 
-def _worker(args: tuple[DataPaths, Path, Settings]) -> tuple[str, list[Manifest], float]:
-    dp, file, settings = args
+def settings_keys(settings: Settings) -> str:
+    """The stages' settings keys, as the processed index records them."""
+    return "|".join(settings.key(s) for s in STAGES)
+
+
+def index_row(
+    dp: DataPaths, file: Path, settings: Settings, ran: list[Manifest], world: str
+) -> index.Row | None:
+    """The processed-index row of a trace process_trace just brought up to date, or None when
+    the trace is no fixed point (the next run must check it the slow way): a run that raised,
+    a rejection with no key (a vanished input), a world missing or altered."""
+    trace = trace_id(file)
+    if any(m.stage not in STAGES for m in ran) or file.is_dir():
+        return None  # (a rosbag2 folder's key lists its files: left to the slow path)
+    raw_key = file_key(file)
+    ms = [read_manifest(dp, s, trace) for s in STAGES]
+    first = ms[0]
+    if first is None or first.key != f"{raw_key}|{settings.key('ingest')}":
+        return None  # the file changed while it was processed
+    if any(m is not None and not m.key for m in ms):
+        return None
+    if first.usable and world in ("", "missing"):
+        return None
+    path = str(dp.worlds / f"{world}.yaml") if first.usable and world != "-" else ""
+    return index.Row(
+        trace,
+        os.path.abspath(file),
+        raw_key,
+        settings_keys(settings),
+        path,
+        index.stats(index.files(dp, trace, path)),
+    )
+
+
+Result = tuple[str, list[Manifest], float, index.Row | None]
+
+
+Work = tuple[DataPaths, Path, Settings, bool]
+
+
+def _worker(args: Work) -> Result:
+    """process_trace of one file (forced or not): (trace, manifests of what ran, seconds, index
+    row or None)."""
+    dp, file, settings, force = args
     t0 = time.perf_counter()
+    row = None
     try:
-        ran = process_trace(dp, file, settings)
+        ran, world = _process_trace(dp, file, settings, force)
+        # the file went away just now: no row, the next run looks again
+        with contextlib.suppress(FileNotFoundError):
+            row = index_row(dp, file, settings, ran, world)
     except FileNotFoundError:  # removed while the run went on: nothing to do, nothing final
         ran = [Manifest("process", trace_id(file), "skipped", f"{file}: removed during the run")]
     except OSError:  # disk full, permission denied: the machine's fault, not the file's; stop
@@ -293,22 +354,29 @@ def _worker(args: tuple[DataPaths, Path, Settings]) -> tuple[str, list[Manifest]
             reject_row(display_path(file, dp), "process", reason, False),
         )
         ran = [Manifest("process", trace_id(file), "rejected", reason)]
-    return trace_id(file), ran, time.perf_counter() - t0
+    return trace_id(file), ran, time.perf_counter() - t0, row
 
 
 def unique_traces(files: Iterable[Path]) -> list[Path]:
     """The files, sorted, each once; UsageError when two of them give one trace id (their
     outputs would overwrite each other's)."""
-    todo = sorted(set(files))
+    todo = sorted(set(files), key=_order)
     seen: dict[str, Path] = {}
     for f in todo:
-        other = seen.setdefault(trace_id(f), f)
+        t = safe_trace_id(f.name if f.is_dir() else f.stem)  # trace_id(f) less a Path parse
+        other = seen.setdefault(t, f)
         if other != f and other.resolve() != f.resolve():
             raise UsageError(
-                f"{other} and {f} both give trace id {trace_id(f)!r}: rename one "
+                f"{other} and {f} both give trace id {t!r}: rename one "
                 "(their outputs would overwrite each other's)"
             )
-    return sorted({trace_id(f): f for f in todo}.values())
+    return sorted(seen.values(), key=_order)
+
+
+def _order(p: Path) -> list[str]:
+    """Path order (its parts compared in turn) as a key: sorting 100,000 paths by their own
+    comparison, or by ``parts``, costs seconds."""
+    return str(p).split(os.sep)
 
 
 def _sources(dp: DataPaths) -> dict[str, Path | None]:
@@ -381,11 +449,63 @@ def process_traces(
                 file=sys.stderr,
                 flush=True,
             )
+        rows, stale, redo = check_index(dp, todo, settings, gone)
+        if progress and len(stale) < len(todo):
+            print(
+                f"{len(todo) - len(stale)} traces up to date (processed index), "
+                f"{len(stale)} to check",
+                file=sys.stderr,
+                flush=True,
+            )
         t0 = time.perf_counter()
-        work = [(dp, f, settings) for f in todo]
-        out.extend(_report(parallel_map(_worker, work, jobs), len(todo), t0, progress))
+        work = [(dp, f, settings, f in redo) for f in stale]
+        results = _indexed(parallel_map(_worker, work, jobs), rows)
+        out.extend(_report(results, len(stale), t0, progress))
+        index.write(dp, rows.values())
         compact_tables(dp, jobs, progress)
     return out
+
+
+def check_index(
+    dp: DataPaths, todo: list[Path], settings: Settings, gone: Iterable[str] = ()
+) -> tuple[dict[str, index.Row], list[Path], set[Path]]:
+    """(the processed index less the rows of the stale and the gone traces, the files of the
+    stale traces, those of them whose stages must all run again): stale are those with no
+    row, or whose raw file, settings or checked files changed (index.verdict)."""
+    rows = index.read(dp)
+    for t in gone:
+        rows.pop(t, None)
+    keys = settings_keys(settings)
+    stale: list[Path] = []
+    redo: set[Path] = set()
+    for f in todo:
+        try:
+            st = os.stat(f)  # one stat gives both the id and the key of an .mcap file
+        except OSError:  # gone since it was listed: process_trace says so
+            rows.pop(safe_trace_id(f.stem), None)
+            stale.append(f)
+            continue
+        if stat.S_ISDIR(st.st_mode):  # a rosbag2 folder: no row (index_row)
+            rows.pop(trace_id(f), None)
+            stale.append(f)
+            continue
+        t = safe_trace_id(f.stem)  # = trace_id(f)
+        raw_key = f"{st.st_size}:{st.st_mtime_ns}"  # = file_key(f)
+        got = index.verdict(dp, rows.get(t), os.path.abspath(f), raw_key, keys)
+        if got != index.FRESH:
+            rows.pop(t, None)
+            stale.append(f)
+        if got == index.REDO:
+            redo.add(f)
+    return rows, stale, redo
+
+
+def _indexed(results: Iterable[Result], rows: dict[str, index.Row]) -> Iterator[Result]:
+    """The results, unchanged; the index rows they bring are added to ``rows``."""
+    for r in results:
+        if r[3] is not None:
+            rows[r[0]] = r[3]
+        yield r
 
 
 # ------------------------------------------------------------------------------ compaction
@@ -412,11 +532,9 @@ def compact_tables(
     return res
 
 
-def _report(
-    results: Iterable[tuple[str, list[Manifest], float]], total: int, t0: float, progress: bool
-) -> list[Manifest]:
+def _report(results: Iterable[Result], total: int, t0: float, progress: bool) -> list[Manifest]:
     out: list[Manifest] = []
-    for i, (trace, ran, _) in enumerate(results, 1):
+    for i, (trace, ran, _, _) in enumerate(results, 1):
         out.extend(ran)
         if progress:
             bad = [m for m in ran if m.status in ("rejected", "partial")]
