@@ -90,9 +90,9 @@ def _raw_files(args: argparse.Namespace) -> list[Path]:
         return files
     if not _dp(args).root.is_dir():
         raise UsageError(f"{_dp(args).root}: no such data root (give FILES, or --data)")
-    from pipeline.formats.rosbag import raw_inputs
+    from pipeline.wiring.run import raw_files
 
-    return raw_inputs(_dp(args).raw)
+    return raw_files(_dp(args).raw)
 
 
 def _settings(args: argparse.Namespace) -> object:

@@ -70,21 +70,25 @@ def files(dp: DataPaths, trace: str, world: str) -> list[str]:
     return out
 
 
+_PACK = struct.Struct("<3q").pack
+_MISSING_PACKED = _PACK(*_MISSING)
+_FAULT_PACKED = _PACK(-2, -2, -2)
+
+
+def _stat(path: str) -> bytes:
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return _MISSING_PACKED
+    except OSError:
+        return _FAULT_PACKED
+    return _PACK(st.st_size, st.st_mtime_ns, st.st_ino)
+
+
 def stats(paths: Sequence[str]) -> bytes:
     """(size, mtime_ns, inode) of each path, packed; (-1, -1, -1) for a missing one. Another
     fault (a folder in the way, no permission) gives (-2, ...): never equal to what was seen."""
-    vals: list[int] = []
-    for p in paths:
-        try:
-            st = os.stat(p)
-        except FileNotFoundError:
-            vals.extend(_MISSING)
-            continue
-        except OSError:
-            vals.extend((-2, -2, -2))
-            continue
-        vals.extend((st.st_size, st.st_mtime_ns, st.st_ino))
-    return struct.pack(f"<{len(vals)}q", *vals)
+    return b"".join(map(_stat, paths))
 
 
 FRESH, CHECK, REDO = "fresh", "check", "redo"
@@ -95,17 +99,44 @@ def verdict(dp: DataPaths, row: Row | None, raw: str, raw_key: str, settings: st
     REDO: one of its manifests or partitions is there, as it was, but with another size or
     mtime: written by something other than its stages, so they all run again (process_trace
     alone checks only that they are there). CHECK: anything else; process_trace decides."""
-    if row is None or row.raw != raw:
+    return Checker(dp).verdict(row, raw, raw_key, settings)
+
+
+class Checker:
+    """verdict for many traces of one data root in one run: the paths are built from prefixes
+    made once, and a stored world (shared by many traces) is looked at once."""
+
+    def __init__(self, dp: DataPaths) -> None:
+        root = str(dp.root)
+        # (before, after) the trace id: no str.format, a root may hold braces
+        self._names = [(f"{root}/manifests/{s}/", ".json") for s in STAGES]
+        self._names += [(f"{root}/{t}/trace=", f"/{PART}") for t in TABLES]
+        self._worlds: dict[str, bytes] = {}
+
+    def stats(self, trace: str, world: str) -> bytes:
+        """stats(files(dp, trace, world))."""
+        own = b"".join([_stat(a + trace + b) for a, b in self._names])
+        if not world:
+            return own
+        w = self._worlds.get(world)
+        if w is None:
+            w = self._worlds[world] = _stat(world)
+        return own + w
+
+    def verdict(self, row: Row | None, raw: str, raw_key: str, settings: str) -> str:
+        """verdict(dp, row, raw, raw_key, settings)."""
+        if row is None or row.raw != raw:
+            return CHECK
+        now = self.stats(row.trace, row.world)
+        if row.stats == now:
+            return FRESH if row.settings == settings and row.raw_key == raw_key else CHECK
+        n = 3 * (len(STAGES) + len(TABLES))  # the trace's own files, before the world's
+        was = struct.unpack(f"<{n}q", row.stats[: 8 * n])
+        got = struct.unpack(f"<{n}q", now[: 8 * n])
+        for i in range(0, n, 3):
+            if min(was[i], got[i]) >= 0 and was[i : i + 2] != got[i : i + 2]:
+                return REDO
         return CHECK
-    now = stats(files(dp, row.trace, row.world))
-    if row.stats == now:
-        return FRESH if row.settings == settings and row.raw_key == raw_key else CHECK
-    n = 3 * (len(STAGES) + len(TABLES))  # the trace's own files, before the world's
-    was, got = struct.unpack(f"<{n}q", row.stats[: 8 * n]), struct.unpack(f"<{n}q", now[: 8 * n])
-    for i in range(0, n, 3):
-        if min(was[i], got[i]) >= 0 and was[i : i + 2] != got[i : i + 2]:
-            return REDO
-    return CHECK
 
 
 def read(dp: DataPaths) -> dict[str, Row]:

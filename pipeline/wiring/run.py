@@ -357,41 +357,84 @@ def _worker(args: Work) -> Result:
     return trace_id(file), ran, time.perf_counter() - t0, row
 
 
+def raw_files(raw: Path) -> list[Path]:
+    """pipeline.formats.rosbag.raw_inputs (the .mcap files and rosbag2 folders of a raw folder,
+    sorted) by os.scandir: an entry's type without a stat per file, and the names sorted as
+    strings (siblings sort as their names do), not as 100,000 Paths. (Here, not in rosbag.py:
+    that module is in every stage's code fingerprint.)"""
+    if not raw.is_dir():
+        return []
+    names = []
+    with os.scandir(raw) as it:
+        for e in it:
+            n = e.name
+            mcap = n.endswith(".mcap") and len(n) > 5  # = Path(n).suffix == ".mcap"
+            if (mcap and e.is_file()) or os.path.isfile(os.path.join(e.path, "metadata.yaml")):
+                names.append(n)
+    return [raw / n for n in sorted(names)]
+
+
 def unique_traces(files: Iterable[Path]) -> list[Path]:
     """The files, sorted, each once; UsageError when two of them give one trace id (their
     outputs would overwrite each other's)."""
-    todo = sorted(set(files), key=_order)
+    return _listing(files)[0]
+
+
+# one stat of each input, taken once a run holds the lock: it gives the trace id (a folder's is
+# its name), tells prune_vanished the file is there and check_index its key
+Listing = tuple[list[Path], list[str], list[os.stat_result | None]]
+
+
+def _listing(files: Iterable[Path]) -> Listing:
+    """(the files, sorted, each once; their trace ids; a stat of each, None for one that is not
+    there); UsageError when two of them give one trace id. Plain strings in the loop: Path
+    hashing, comparison and is_dir on 100,000 files cost seconds."""
+    given = {os.fspath(f): f for f in files}
+    # path order (the parts compared in turn), as Path sorts
+    order = sorted(given, key=lambda s: s.split(os.sep))
+    out: list[Path] = []
+    ids: list[str] = []
+    sts: list[os.stat_result | None] = []
     seen: dict[str, Path] = {}
-    for f in todo:
-        t = safe_trace_id(f.name if f.is_dir() else f.stem)  # trace_id(f) less a Path parse
+    for s in order:
+        try:
+            st: os.stat_result | None = os.stat(s)
+        except OSError:
+            st = None
+        name = s.rstrip(os.sep).rpartition(os.sep)[2]
+        dot = name.rfind(".")
+        if st is None or not stat.S_ISDIR(st.st_mode):  # = trace_id(f): a file's stem
+            name = name[:dot] if 0 < dot < len(name) - 1 else name
+        t = safe_trace_id(name)
+        f = given[s]
         other = seen.setdefault(t, f)
-        if other != f and other.resolve() != f.resolve():
-            raise UsageError(
-                f"{other} and {f} both give trace id {t!r}: rename one "
-                "(their outputs would overwrite each other's)"
-            )
-    return sorted(seen.values(), key=_order)
+        if other is not f:
+            if other.resolve() != f.resolve():
+                raise UsageError(
+                    f"{other} and {f} both give trace id {t!r}: rename one "
+                    "(their outputs would overwrite each other's)"
+                )
+            continue
+        out.append(f)
+        ids.append(t)
+        sts.append(st)
+    return out, ids, sts
 
 
-def _order(p: Path) -> list[str]:
-    """Path order (its parts compared in turn) as a key: sorting 100,000 paths by their own
-    comparison, or by ``parts``, costs seconds."""
-    return str(p).split(os.sep)
-
-
-def _sources(dp: DataPaths) -> dict[str, Path | None]:
+def _sources(dp: DataPaths) -> dict[str, str | None]:
     """The input file of every trace with tables: from the compacted traces and rejects tables
     (one read per leaf, not one per trace) and, for the traces changed since the last compaction,
     from their partitions; without a compacted version, from every trace's partitions."""
     if compact.read_version(dp) is None:
         known = {p.stem for stage in STAGES for p in (dp.manifests / stage).glob("*.json")}
         return {t: _source(dp, t) for t in known}
-    out: dict[str, Path | None] = {}
+    out: dict[str, str | None] = {}
+    root = f"{dp.root}{os.sep}"
     for table in ("rejects", "traces"):  # a traces row names the file as a rejects row does
         for f in compact.table_files(dp, table):
             got = pq.read_table(f, columns=["trace", "file"])
             for t, name in zip(got["trace"].to_pylist(), got["file"].to_pylist(), strict=True):
-                out[t] = Path(name) if Path(name).is_absolute() else dp.root / name
+                out[t] = name if os.path.isabs(name) else root + name  # = dp.root / name
     dirty = dp.compact / "dirty"
     for e in os.scandir(dirty) if dirty.is_dir() else ():
         t = e.name.removeprefix(".taken-")
@@ -399,7 +442,7 @@ def _sources(dp: DataPaths) -> dict[str, Path | None]:
     return out
 
 
-def _source(dp: DataPaths, trace: str) -> Path | None:
+def _source(dp: DataPaths, trace: str) -> str | None:
     """The input file a trace's tables came from (as its traces or rejects row names it)."""
     for table in ("traces", "rejects"):
         part = tables.partition_file(getattr(dp, table), trace)
@@ -408,19 +451,20 @@ def _source(dp: DataPaths, trace: str) -> Path | None:
                 name = str(pq.read_table(part, columns=["file"]).column("file")[0])
             except (OSError, pa.ArrowException, IndexError):
                 continue
-            p = Path(name)
-            return p if p.is_absolute() else dp.root / p
+            return name if os.path.isabs(name) else str(dp.root / name)
     return None
 
 
-def prune_vanished(dp: DataPaths) -> list[str]:
+def prune_vanished(dp: DataPaths, present: Iterable[str] = ()) -> list[str]:
     """Remove every table partition and manifest of the traces whose input file is gone, so
-    that SQL, training and reports follow raw/; returns their ids."""
+    that SQL, training and reports follow raw/; returns their ids. ``present``: paths (as
+    str(path)) this run has just found there, taken as there without another stat."""
     gone: list[str] = []
     if not dp.manifests.exists():
         return gone
+    there = set(present)
     for trace, src in sorted(_sources(dp).items()):
-        if src is None or src.exists():
+        if src is None or src in there or os.path.exists(src):
             continue
         for table in PARTITIONED:
             tables.remove_partition(getattr(dp, table), trace)
@@ -438,10 +482,12 @@ def process_traces(
 
     Holds the data root's lock (a concurrent run waits); first drops the tables of traces whose
     input file is gone. UsageError when two files give one trace id."""
-    todo = unique_traces(files)
     out: list[Manifest] = []
     with data_lock(dp.root, "sitcost process"):
-        gone = prune_vanished(dp)
+        listing = _listing(files)  # stat once the lock is held: a waiting run sees changes
+        todo = listing[0]
+        there = (os.fspath(f) for f, st in zip(todo, listing[2], strict=True) if st is not None)
+        gone = prune_vanished(dp, there)
         if progress and gone:
             print(
                 f"removed the tables of {len(gone)} traces whose file is gone: "
@@ -449,7 +495,7 @@ def process_traces(
                 file=sys.stderr,
                 flush=True,
             )
-        rows, stale, redo = check_index(dp, todo, settings, gone)
+        rows, stale, redo = check_index(dp, todo, settings, gone, listing)
         if progress and len(stale) < len(todo):
             print(
                 f"{len(todo) - len(stale)} traces up to date (processed index), "
@@ -467,31 +513,31 @@ def process_traces(
 
 
 def check_index(
-    dp: DataPaths, todo: list[Path], settings: Settings, gone: Iterable[str] = ()
+    dp: DataPaths,
+    todo: list[Path],
+    settings: Settings,
+    gone: Iterable[str] = (),
+    listing: Listing | None = None,
 ) -> tuple[dict[str, index.Row], list[Path], set[Path]]:
     """(the processed index less the rows of the stale and the gone traces, the files of the
     stale traces, those of them whose stages must all run again): stale are those with no
-    row, or whose raw file, settings or checked files changed (index.verdict)."""
+    row, or whose raw file, settings or checked files changed (index.verdict). ``listing``:
+    _listing(todo), when the caller has it."""
     rows = index.read(dp)
     for t in gone:
         rows.pop(t, None)
+    files, ids, sts = listing if listing is not None else _listing(todo)
     keys = settings_keys(settings)
     stale: list[Path] = []
     redo: set[Path] = set()
-    for f in todo:
-        try:
-            st = os.stat(f)  # one stat gives both the id and the key of an .mcap file
-        except OSError:  # gone since it was listed: process_trace says so
-            rows.pop(safe_trace_id(f.stem), None)
+    check = index.Checker(dp)
+    for f, t, st in zip(files, ids, sts, strict=True):
+        if st is None or stat.S_ISDIR(st.st_mode):  # gone since it was listed: process_trace
+            rows.pop(t, None)  # says so; a rosbag2 folder: no row (index_row)
             stale.append(f)
             continue
-        if stat.S_ISDIR(st.st_mode):  # a rosbag2 folder: no row (index_row)
-            rows.pop(trace_id(f), None)
-            stale.append(f)
-            continue
-        t = safe_trace_id(f.stem)  # = trace_id(f)
         raw_key = f"{st.st_size}:{st.st_mtime_ns}"  # = file_key(f)
-        got = index.verdict(dp, rows.get(t), os.path.abspath(f), raw_key, keys)
+        got = check.verdict(rows.get(t), os.path.abspath(f), raw_key, keys)
         if got != index.FRESH:
             rows.pop(t, None)
             stale.append(f)
