@@ -12,7 +12,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import inspect
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from functools import cache
 from pathlib import Path
 
@@ -24,11 +24,23 @@ def module_file(module: str) -> Path:
     return paths.PACKAGE / f"{module}.py"
 
 
-def _imports(module: str) -> set[str]:
+def _statements(body: list[ast.stmt]) -> Iterator[ast.AST]:
+    """The statements of a body and of the bodies nested in them (an import is a statement:
+    the expressions, most of a tree's nodes, need no visit)."""
+    for node in body:
+        yield node
+        for field in ("body", "orelse", "finalbody", "handlers", "cases"):
+            sub = getattr(node, field, None)
+            if isinstance(sub, list):
+                yield from _statements(sub)
+
+
+@cache  # a run keys three stages, whose closures share most modules
+def _imports(module: str) -> frozenset[str]:
     """The pipeline modules one module's source imports (at top level or inside functions)."""
     tree = ast.parse(module_file(module).read_bytes(), filename=str(module_file(module)))
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _statements(tree.body):
         names: list[str] = []
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
@@ -39,7 +51,7 @@ def _imports(module: str) -> set[str]:
                 mod = name.removeprefix("pipeline.").replace(".", "/")
                 if module_file(mod).is_file():
                     found.add(mod)
-    return found
+    return frozenset(found)
 
 
 @cache

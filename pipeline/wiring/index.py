@@ -19,8 +19,8 @@ import os
 import struct
 import sys
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -46,8 +46,7 @@ _SCHEMA = pa.schema(
 )
 
 
-@dataclass(frozen=True)
-class Row:
+class Row(NamedTuple):  # a tuple: 100,000 of them are made in a blink, a dataclass's are not
     trace: str
     raw: str  # the input file's absolute path
     raw_key: str  # run.file_key of it
@@ -157,14 +156,15 @@ def read(dp: DataPaths) -> dict[str, Row]:
         print(f"{path}: unreadable processed index, ignored ({exc})", file=sys.stderr)
         return {}
     cols = [t.column(name).to_pylist() for name in _SCHEMA.names]
-    return {r[0]: Row(*r) for r in zip(*cols, strict=True)}
+    return {r[0]: r for r in map(Row._make, zip(*cols, strict=True))}
 
 
 def write(dp: DataPaths, rows: Iterable[Row]) -> None:
     """Replace the index with these rows (sorted by trace: the same rows, the same bytes)."""
     ordered = sorted(rows, key=lambda r: r.trace)
+    cols = list(zip(*ordered, strict=True)) or [()] * len(_SCHEMA)  # rows -> columns
     table = pa.table(
-        {name: [getattr(r, name) for r in ordered] for name in _SCHEMA.names}, schema=_SCHEMA
+        {name: list(c) for name, c in zip(_SCHEMA.names, cols, strict=True)}, schema=_SCHEMA
     ).replace_schema_metadata({"sitcost_index": FORMAT})
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, compression="zstd")
