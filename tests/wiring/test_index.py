@@ -14,6 +14,7 @@ from pipeline.core import tables
 from pipeline.core.manifest import Manifest, read_manifest, write_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats.trace import read_trace
+from pipeline.stages.ingest import trace_id
 from pipeline.wiring import index, run
 from pipeline.wiring.run import Settings, process_traces
 from tests.hostile import rewrite_trace
@@ -214,3 +215,56 @@ def test_a_killed_index_write_leaves_the_old_index(
     # else had written them, so its stages run again (only that trace's)
     assert _stale(indexed) == [f.stem]
     assert {t for t, _ in _run(indexed)} == {f.stem} and _stale(indexed) == []
+
+
+def test_the_run_checker_sees_what_verdict_sees(indexed: DataPaths) -> None:
+    # one Checker across a run: its prebuilt paths and its one stat per stored world give
+    # the packed stats and verdicts of index.files / index.stats / index.verdict
+    rows = index.read(indexed)
+    check = index.Checker(indexed)
+    keys = run.settings_keys(Settings())
+    trace = _files(indexed)[1].stem
+    _alter("events")(indexed, trace)
+    for f in _files(indexed):
+        row = rows[f.stem]
+        assert check.stats(row.trace, row.world) == index.stats(
+            index.files(indexed, row.trace, row.world)
+        )
+        raw = os.path.abspath(f)
+        want = index.verdict(indexed, row, raw, row.raw_key, keys)
+        assert check.verdict(row, raw, row.raw_key, keys) == want
+        assert want == (index.REDO if f.stem == trace else index.FRESH)
+    assert check.stats("no-such-trace", "") == index.stats(
+        index.files(indexed, "no-such-trace", "")
+    )
+
+
+def test_prune_takes_the_listed_files_as_there(indexed: DataPaths) -> None:
+    gone, *kept = _files(indexed)
+    gone.unlink()
+    assert run.prune_vanished(indexed, [str(f) for f in kept]) == [gone.stem]
+    assert not tables.partition_file(indexed.events, gone.stem).exists()
+    assert all(tables.partition_file(indexed.events, f.stem).exists() for f in kept)
+
+
+def test_the_raw_listing_is_raw_inputs(tmp_path: Path) -> None:
+    from pipeline.formats.rosbag import raw_inputs
+
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for name in ("b.mcap", "..mcap", ".mcap", "a.txt", "c", ".complete"):
+        (raw / name).write_bytes(b"")
+    for name, bag in (("bag.v2", True), ("dir.mcap", True), ("plain", False), ("d.mcap", False)):
+        (raw / name).mkdir()
+        if bag:
+            (raw / name / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    got = run.raw_files(raw)
+    assert got == raw_inputs(raw)
+    assert [p.name for p in got] == ["..mcap", "b.mcap", "bag.v2", "dir.mcap"]
+    # one stat each gives the ids trace_id gives: a folder's is its name, a file's its stem
+    files, ids, sts = run._listing([*got, raw / "gone.v1.mcap", got[1]])
+    assert files == sorted({*got, raw / "gone.v1.mcap"})
+    assert ids == [trace_id(f) for f in files]
+    assert ids[1:] == ["b", "bag.v2", "dir.mcap", "gone.v1"]
+    assert [st is None for st in sts] == [False] * 4 + [True]
+    assert run.raw_files(tmp_path / "none") == []
