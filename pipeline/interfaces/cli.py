@@ -81,7 +81,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _raw_files(args: argparse.Namespace) -> list[Path]:
+def _raw_files(args: argparse.Namespace) -> list[Path] | list[str]:
     if args.files:
         files = [Path(f) for f in args.files]
         missing = [f for f in files if not f.exists()]
@@ -110,7 +110,8 @@ def cmd_process(args: argparse.Namespace) -> int:
     if args.scheduler:
         from pipeline.wiring.cluster import process_traces_on_cluster
 
-        ran = process_traces_on_cluster(_dp(args), _raw_files(args), settings, args.scheduler)
+        files = [Path(f) for f in _raw_files(args)]
+        ran = process_traces_on_cluster(_dp(args), files, settings, args.scheduler)
     else:
         ran = process_traces(_dp(args), _raw_files(args), settings, jobs=args.jobs)
     rejected = sum(m.status == "rejected" for m in ran)

@@ -357,11 +357,11 @@ def _worker(args: Work) -> Result:
     return trace_id(file), ran, time.perf_counter() - t0, row
 
 
-def raw_files(raw: Path) -> list[Path]:
+def raw_files(raw: Path) -> list[str]:
     """pipeline.formats.rosbag.raw_inputs (the .mcap files and rosbag2 folders of a raw folder,
-    sorted) by os.scandir: an entry's type without a stat per file, and the names sorted as
-    strings (siblings sort as their names do), not as 100,000 Paths. (Here, not in rosbag.py:
-    that module is in every stage's code fingerprint.)"""
+    sorted), as path strings, by os.scandir: an entry's type without a stat per file, the names
+    sorted as strings (siblings sort as their names do), no Path per file (100,000 cost
+    seconds). (Here, not in rosbag.py: that module is in every stage's code fingerprint.)"""
     if not raw.is_dir():
         return []
     names = []
@@ -371,31 +371,31 @@ def raw_files(raw: Path) -> list[Path]:
             mcap = n.endswith(".mcap") and len(n) > 5  # = Path(n).suffix == ".mcap"
             if (mcap and e.is_file()) or os.path.isfile(os.path.join(e.path, "metadata.yaml")):
                 names.append(n)
-    return [raw / n for n in sorted(names)]
+    folder = os.path.join(raw, "")
+    return [folder + n for n in sorted(names)]
 
 
-def unique_traces(files: Iterable[Path]) -> list[Path]:
+def unique_traces(files: Iterable[Path | str]) -> list[Path]:
     """The files, sorted, each once; UsageError when two of them give one trace id (their
     outputs would overwrite each other's)."""
-    return _listing(files)[0]
+    return [Path(f) for f in _listing(files)[0]]
 
 
 # one stat of each input, taken once a run holds the lock: it gives the trace id (a folder's is
 # its name), tells prune_vanished the file is there and check_index its key
-Listing = tuple[list[Path], list[str], list[os.stat_result | None]]
+Listing = tuple[list[str], list[str], list[os.stat_result | None]]
 
 
-def _listing(files: Iterable[Path]) -> Listing:
-    """(the files, sorted, each once; their trace ids; a stat of each, None for one that is not
-    there); UsageError when two of them give one trace id. Plain strings in the loop: Path
-    hashing, comparison and is_dir on 100,000 files cost seconds."""
-    given = {os.fspath(f): f for f in files}
+def _listing(files: Iterable[Path | str]) -> Listing:
+    """(the files' paths, sorted, each once; their trace ids; a stat of each, None for one that
+    is not there); UsageError when two of them give one trace id. Plain strings: Path hashing,
+    comparison and is_dir on 100,000 files cost seconds."""
     # path order (the parts compared in turn), as Path sorts
-    order = sorted(given, key=lambda s: s.split(os.sep))
-    out: list[Path] = []
+    order = sorted({os.fspath(f) for f in files}, key=lambda s: s.split(os.sep))
+    out: list[str] = []
     ids: list[str] = []
     sts: list[os.stat_result | None] = []
-    seen: dict[str, Path] = {}
+    seen: dict[str, str] = {}
     for s in order:
         try:
             st: os.stat_result | None = os.stat(s)
@@ -406,16 +406,15 @@ def _listing(files: Iterable[Path]) -> Listing:
         if st is None or not stat.S_ISDIR(st.st_mode):  # = trace_id(f): a file's stem
             name = name[:dot] if 0 < dot < len(name) - 1 else name
         t = safe_trace_id(name)
-        f = given[s]
-        other = seen.setdefault(t, f)
-        if other is not f:
-            if other.resolve() != f.resolve():
+        other = seen.setdefault(t, s)
+        if other != s:
+            if Path(other).resolve() != Path(s).resolve():
                 raise UsageError(
-                    f"{other} and {f} both give trace id {t!r}: rename one "
+                    f"{other} and {s} both give trace id {t!r}: rename one "
                     "(their outputs would overwrite each other's)"
                 )
             continue
-        out.append(f)
+        out.append(s)
         ids.append(t)
         sts.append(st)
     return out, ids, sts
@@ -475,7 +474,11 @@ def prune_vanished(dp: DataPaths, present: Iterable[str] = ()) -> list[str]:
 
 
 def process_traces(
-    dp: DataPaths, files: Iterable[Path], settings: Settings, jobs: int = 1, progress: bool = True
+    dp: DataPaths,
+    files: Iterable[Path | str],
+    settings: Settings,
+    jobs: int = 1,
+    progress: bool = True,
 ) -> list[Manifest]:
     """Process many traces, ``jobs`` at a time, then fold what changed into the compacted layer;
     prints one progress line per trace to stderr.
@@ -486,7 +489,7 @@ def process_traces(
     with data_lock(dp.root, "sitcost process"):
         listing = _listing(files)  # stat once the lock is held: a waiting run sees changes
         todo = listing[0]
-        there = (os.fspath(f) for f, st in zip(todo, listing[2], strict=True) if st is not None)
+        there = (f for f, st in zip(todo, listing[2], strict=True) if st is not None)
         gone = prune_vanished(dp, there)
         if progress and gone:
             print(
@@ -514,7 +517,7 @@ def process_traces(
 
 def check_index(
     dp: DataPaths,
-    todo: list[Path],
+    todo: Iterable[Path | str],
     settings: Settings,
     gone: Iterable[str] = (),
     listing: Listing | None = None,
@@ -531,19 +534,33 @@ def check_index(
     stale: list[Path] = []
     redo: set[Path] = set()
     check = index.Checker(dp)
-    for f, t, st in zip(files, ids, sts, strict=True):
+    for f, t, st, raw in zip(files, ids, sts, _abspaths(files), strict=True):
         if st is None or stat.S_ISDIR(st.st_mode):  # gone since it was listed: process_trace
             rows.pop(t, None)  # says so; a rosbag2 folder: no row (index_row)
-            stale.append(f)
+            stale.append(Path(f))
             continue
         raw_key = f"{st.st_size}:{st.st_mtime_ns}"  # = file_key(f)
-        got = check.verdict(rows.get(t), os.path.abspath(f), raw_key, keys)
+        got = check.verdict(rows.get(t), raw, raw_key, keys)
         if got != index.FRESH:
             rows.pop(t, None)
-            stale.append(f)
+            stale.append(Path(f))
         if got == index.REDO:
-            redo.add(f)
+            redo.add(stale[-1])
     return rows, stale, redo
+
+
+def _abspaths(paths: list[str]) -> Iterator[str]:
+    """os.path.abspath of each path, its folder's made once (100,000 files of one folder)."""
+    folders: dict[str, str] = {}
+    for p in paths:
+        head, _, name = p.rpartition(os.sep)
+        if not head or name in ("", ".", ".."):
+            yield os.path.abspath(p)
+            continue
+        d = folders.get(head)
+        if d is None:
+            d = folders[head] = os.path.join(os.path.abspath(head), "")
+        yield d + name
 
 
 def _indexed(results: Iterable[Result], rows: dict[str, index.Row]) -> Iterator[Result]:

@@ -258,12 +258,16 @@ def test_the_raw_listing_is_raw_inputs(tmp_path: Path) -> None:
         (raw / name).mkdir()
         if bag:
             (raw / name / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
-    got = run.raw_files(raw)
-    assert got == raw_inputs(raw)
+    got = [Path(p) for p in run.raw_files(raw)]
+    assert got == raw_inputs(raw) and run.raw_files(raw)[0] == str(got[0])
     assert [p.name for p in got] == ["..mcap", "b.mcap", "bag.v2", "dir.mcap"]
     # one stat each gives the ids trace_id gives: a folder's is its name, a file's its stem
-    files, ids, sts = run._listing([*got, raw / "gone.v1.mcap", got[1]])
+    names, ids, sts = run._listing([*got, raw / "gone.v1.mcap", str(got[1])])
+    files = [Path(f) for f in names]
     assert files == sorted({*got, raw / "gone.v1.mcap"})
+    assert run.unique_traces(reversed(files)) == files
+    odd = [*names, "raw/a.mcap", "raw/../b/c.mcap", "x.mcap", "raw/.", "raw/..", "raw/", "/x"]
+    assert list(run._abspaths(odd)) == [os.path.abspath(f) for f in odd]
     assert ids == [trace_id(f) for f in files]
     assert ids[1:] == ["b", "bag.v2", "dir.mcap", "gone.v1"]
     assert [st is None for st in sts] == [False] * 4 + [True]
