@@ -3,7 +3,10 @@
 Each consecutive pair of states is expanded to elementary moves between adjacent cells; a move
 lies on exactly one arc (the transition pins down the arc even where a node cell belongs to
 several). Time at a node cell, which belongs to every arc that meets there, is split between the
-arc left and the arc entered in proportion to their expected traversal times. Visits that leave a
+arc left and the arc entered in proportion to their expected traversal times, except at the end
+of a leg and at the start of a path: the stop at a leg's goal and the turn onto the next leg's
+first arc (at a dead end, the turn-around) are the task's, not the arcs', and are charged to
+neither (else an arc ending at a dead end is charged its goals' stops and turns). Visits that leave a
 node and come back to it within a leg (a missed turn, a dead end) are detours, charged by the
 blame policy. The same traversal found by several Viterbi paths becomes one event with a support.
 """
@@ -103,8 +106,13 @@ def visits(
     dt_s: np.ndarray,
     speed_cm_s: np.ndarray,
     resume: tuple[list[Visit], int] | None = None,
+    legs: np.ndarray | None = None,
 ) -> list[Visit]:
     """The arc visits of a state path (one state per step), with the time spent on each, s.
+
+    ``legs`` (the leg of each step): a node dwell between a visit entered in one leg and a
+    visit opened in another is charged to neither, nor is a dwell before the path's first
+    visit (see the module docstring); without it, only the latter.
 
     ``resume=(head, step)`` continues from another path's visits that are final up to a node
     arrival at ``step`` (see resume_point), where this path still agrees with it: only the
@@ -129,14 +137,16 @@ def visits(
     def open_visit(arc: int, u: int, step: int) -> Visit:
         nonlocal pending_node_time, pending_prev
         v = Visit(arc, u, -1, step, step, 0.0)
-        if pending_node_time > 0:
-            if pending_prev is None:
-                v.time_s += pending_node_time
-            else:
-                e_prev, e_next = expected(pending_prev.arc, step), expected(arc, step)
-                share = e_next / (e_prev + e_next)
-                v.time_s += pending_node_time * share
-                pending_prev.time_s += pending_node_time * (1.0 - share)
+        # the goal's stop and the turn onto the next leg (or the path's first arc) are no arc's
+        charged = pending_prev is not None and (
+            legs is None or int(legs[pending_prev.entry_step]) == int(legs[step])
+        )
+        if pending_node_time > 0 and charged:
+            assert pending_prev is not None
+            e_prev, e_next = expected(pending_prev.arc, step), expected(arc, step)
+            share = e_next / (e_prev + e_next)
+            v.time_s += pending_node_time * share
+            pending_prev.time_s += pending_node_time * (1.0 - share)
         pending_node_time, pending_prev = 0.0, None
         return v
 
@@ -284,7 +294,7 @@ def path_traversals(
     dt = steps["dt_s"].to_numpy()[:n]
     speed = steps["commanded_speed_cm_s"].to_numpy()[:n]
     legs = steps["leg"].to_numpy()[:n]
-    return traversals(model, visits(model, routes, states, dt, speed), legs, blame)
+    return traversals(model, visits(model, routes, states, dt, speed, legs=legs), legs, blame)
 
 
 def paths_traversals(
@@ -307,7 +317,7 @@ def paths_traversals(
     prev: list[Visit] | None = None
     for states, join in zip(paths, joins, strict=True):
         resume = resume_point(prev, join) if prev is not None and join >= 0 else None
-        vs = visits(model, routes, states, dt, speed, resume)
+        vs = visits(model, routes, states, dt, speed, resume, legs)
         out.append(traversals(model, vs, legs, blame))
         prev = vs
     return out

@@ -24,6 +24,7 @@ from pipeline.stages.traversals import (
 
 SPEED = 40.0  # cm/s: one metre takes 2.5 s as expected
 TURN_S = 3.0
+STOP_S = 1.0
 
 
 @pytest.fixture(scope="module")
@@ -32,18 +33,26 @@ def model() -> Model:
 
 
 def walk(
-    model: Model, nodes: list[str], detour: tuple[str, int] | None = None
+    model: Model,
+    nodes: list[str],
+    detour: tuple[str, int] | None = None,
+    goals: tuple[int, ...] = (),
 ) -> tuple[np.ndarray, pl.DataFrame]:
     """A state path visiting the nodes in order, one cell per step at the expected speed.
 
     ``detour=(node, k)``: on reaching node, first overshoot k cells straight on, turn around and
-    come back (a missed turn). Turns take TURN_S seconds. Returns states and a steps table.
+    come back (a missed turn). ``goals``: positions in ``nodes`` where a leg ends with a stop
+    (STOP_S); the next step starts the next leg. Turns take TURN_S seconds. Returns states and
+    a steps table.
     """
     routes = CellRoutes(model)
     cells: list[int] = [model.node_cell[nodes[0]]]
-    for a, b in itertools.pairwise(nodes):
+    stops_after: set[int] = set()  # cell positions followed by a leg's final stop
+    for i, (a, b) in enumerate(itertools.pairwise(nodes)):
         seg = routes.route(model.node_cell[a], model.node_cell[b])
         cells.extend(seg[1:])
+        if i + 1 in goals:
+            stops_after.add(len(cells) - 1)
         if detour and b == detour[0]:
             here = cells[-1]
             h = int(
@@ -55,8 +64,8 @@ def walk(
             for _ in range(detour[1]):
                 out.append(int(model.nbr[out[-1], h]))
             cells.extend(out[1:] + out[-2::-1])
-    states, dts = [], []
-    heading = 0
+    states, dts, legs = [], [], []
+    heading, leg = 0, 0
     for i, c in enumerate(cells):
         if i > 0:
             d = model.cell_xy[c] - model.cell_xy[cells[i - 1]]
@@ -65,22 +74,35 @@ def walk(
                 heading = (heading + 1) % 4
                 states.append(4 * cells[i - 1] + heading)
                 dts.append(TURN_S)
+                legs.append(leg)
             dts.append(100.0 / SPEED)
         else:
             dts.append(0.0)
         states.append(4 * c + heading)
+        legs.append(leg)
+        if i in stops_after:
+            states.append(states[-1])
+            dts.append(STOP_S)
+            legs.append(leg)
+            leg += 1
     n = len(states)
     t_ns = (np.cumsum(dts) * 1e9).astype(np.int64) + 1_709_546_400 * 10**9  # Mon 2024-03-04 10:00
     steps = pl.DataFrame(
         {
             "dt_s": dts,
             "commanded_speed_cm_s": [SPEED] * n,
-            "leg": [0] * n,
+            "leg": legs,
             "t_ns": t_ns,
             "goal": [nodes[-1]] * n,
         }
     )
     return np.array(states), steps
+
+
+def start_turns_s(model: Model, states: np.ndarray, steps: pl.DataFrame) -> float:
+    """Seconds turning on the start cell before the first move (charged to no arc)."""
+    cells = model.state_cell[states]
+    return float(steps["dt_s"].to_numpy()[1 : int(np.argmax(cells != cells[0]))].sum())
 
 
 ROUTE = ["O1", "A1", "A2", "A3", "A4", "P1", "P3", "P2", "B0"]
@@ -97,9 +119,36 @@ def test_straight_route_gives_its_arcs_at_weight_about_one(model: Model) -> None
     assert w[3] == pytest.approx(1.0)  # a straight stretch between two straight junctions
     # turning at a junction costs time: shared between the arcs that meet there
     assert w[4] > 1.0 and w[50] > 1.0
-    total_turn = sum(dt for dt in steps["dt_s"].to_list() if dt == TURN_S)
-    assert ev["duration_s"].sum() == pytest.approx(steps["dt_s"].sum())
-    assert total_turn > 0
+    # all the time is charged but the turns at the start, before the first arc (3 here)
+    assert start_turns_s(model, states, steps) == 3 * TURN_S
+    assert ev["duration_s"].sum() == pytest.approx(steps["dt_s"].sum() - 3 * TURN_S)
+
+
+def test_a_legs_goal_stop_and_turn_around_are_charged_to_no_arc(model: Model) -> None:
+    # leg 0 ends at the dead end O1 (a stop), leg 1 turns round there (2 turns) and goes back
+    route = ["A2", "A1", "O1", "A1", "A2"]
+    states, steps = walk(model, route, goals=(2,))
+    assert steps["leg"].to_list()[-1] == 1
+    trs = path_traversals(model, CellRoutes(model), states, steps)
+    assert [t.arc for t in trs] == [2, 60, 60, 2]
+    ev = events_table(model, steps, merge_paths([PathFound(0, len(states) - 1, 1.0, trs)]))
+    # the dead-end arc: its 3 m and its share of the turn at A1 in the same leg, nothing of O1's
+    a1 = model.state_cell[states] == model.node_cell["A1"]
+    dt, legs = steps["dt_s"].to_numpy(), steps["leg"].to_numpy()
+    share = 7.5 / (20.0 + 7.5)  # expected times: arc 60 is 3 m, arc 2 is 8 m
+    for i, leg in ((1, 0), (2, 1)):
+        turn = float(dt[a1 & (legs == leg) & (dt == TURN_S)].sum())
+        assert turn > 0
+        assert ev["duration_s"][i] == pytest.approx(7.5 + share * turn)
+    # uncharged: the turns at the start, the goal's stop and its turn-around (2 turns)
+    cells = model.state_cell[states]
+    start = start_turns_s(model, states, steps)
+    at_o1 = float(dt[1:][(cells[1:] == cells[:-1]) & (cells[1:] == model.node_cell["O1"])].sum())
+    assert at_o1 == pytest.approx(STOP_S + 2 * TURN_S)
+    assert ev["duration_s"].sum() == pytest.approx(float(dt.sum()) - start - at_o1)
+    # one leg through the same cells: no stop, and the turn-around is a detour of that leg
+    one = path_traversals(model, CellRoutes(model), *walk(model, route))
+    assert all(t.arc != 60 for t in one if t.kind == "traversal")
 
 
 @pytest.mark.parametrize("blame", list(Blame))
@@ -111,8 +160,9 @@ def test_missed_turn_is_charged_by_the_blame_policy(model: Model, blame: Blame) 
     assert [a for k, a in kinds if k == "traversal"] == ARCS
     by_arc = {t.arc: t for t in trs if t.kind == "traversal"}
     clean = {t.arc: t for t in path_traversals(model, CellRoutes(model), *walk(model, ROUTE))}
-    # every second of the run is charged somewhere, whatever the policy
-    assert sum(t.time_s for t in trs) == pytest.approx(steps["dt_s"].sum())
+    # every second of the run after the start's turns is charged somewhere, whatever the policy
+    charged = steps["dt_s"].sum() - start_turns_s(model, states, steps)
+    assert sum(t.time_s for t in trs) == pytest.approx(charged)
     # the detour: 3 m out, a turn-around (2 turns), 3 m back
     detour_s = 6 * 100.0 / SPEED + 2 * TURN_S
     extra = {a: by_arc[a].time_s - clean[a].time_s for a in ARCS}
