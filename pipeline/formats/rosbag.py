@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import math
+import os
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -32,7 +33,13 @@ from pipeline.core import paths
 from pipeline.core.errors import TraceError
 
 # the trace reader's chunk loop (decompression, CRC, message records unpacked in place)
-from pipeline.formats.trace import _MESSAGE_HEAD, _chunk_records, _describe
+from pipeline.formats.trace import (
+    MAX_INFLATE,
+    MESSAGE_HEAD,
+    RecordFault,
+    chunk_records,
+    describe_fault,
+)
 
 PROFILE = "ros2"
 DEFAULT_CONFIG = paths.REPO / "datasets" / "rosbag.yaml"
@@ -570,10 +577,16 @@ def _bag_records(stream: IO[bytes]) -> Iterator[object]:
     """The data section's records of one MCAP file, in order: Header, Schema, Channel and
     Metadata records, messages as (channel id, log time, data) tuples (chunks broken up, CRCs
     checked, by the trace reader's chunk loop). Indexes and statistics are skipped unread; of
-    the summary only schemas and channels are read (a writer may put them there alone)."""
+    the summary only schemas and channels are read (a writer may put them there alone).
+
+    Every length is checked before it is used: a record may not claim more than the bytes left
+    in the file nor more than MAX_INFLATE (16 MiB), and a chunk's fields must lie inside it.
+    """
+    size = os.fstat(stream.fileno()).st_size
     if stream.read(8) != _MAGIC:
         raise ValueError("InvalidMagic: not an MCAP file (bad magic)")
     summary = False  # in the summary section only schemas and channels are taken (again)
+    pos = 8
     while True:
         head = stream.read(9)
         if not head:
@@ -581,6 +594,19 @@ def _bag_records(stream: IO[bytes]) -> Iterator[object]:
         if len(head) < 9:
             raise EOFError("file ends inside a record")
         op, length = _RECORD.unpack(head)
+        pos += 9
+        left = size - pos
+        if length > left:
+            raise RecordFault(
+                f"truncated or corrupt MCAP: a record (op 0x{op:02x}) at byte {pos - 9} claims "
+                f"{length} bytes, past the end of the file ({left} left)"
+            )
+        if length > MAX_INFLATE and op not in (0x07, 0x0F):
+            raise RecordFault(
+                f"corrupt MCAP: a record (op 0x{op:02x}) at byte {pos - 9} claims {length} "
+                f"bytes, over the limit of {MAX_INFLATE}"
+            )
+        pos += length
         if op == 0x02:  # footer
             return
         if op == 0x0F:  # data end: the summary follows
@@ -592,25 +618,43 @@ def _bag_records(stream: IO[bytes]) -> Iterator[object]:
         if len(body) < length:
             raise EOFError("file ends inside a record")
         if op == 0x06:
-            start, end, size, crc = _CHUNK_HEAD.unpack_from(body, 0)
-            (n,) = struct.unpack_from("<I", body, 28)
-            comp = body[32 : 32 + n].decode()
-            (dlen,) = struct.unpack_from("<Q", body, 32 + n)
-            data = body[40 + n : 40 + n + dlen]
-            chunk = Chunk(
-                compression=comp,
-                data=data,
-                message_end_time=end,
-                message_start_time=start,
-                uncompressed_crc=crc,
-                uncompressed_size=size,
-            )
-            yield from _chunk_records(chunk)
+            yield from chunk_records(_chunk(body, pos - length - 9), MAX_INFLATE, pos)
         elif op == 0x05:
-            ch, _, log_time, _ = _MESSAGE_HEAD.unpack_from(body, 0)
-            yield (ch, log_time, body[_MESSAGE_HEAD.size :])
+            if length < MESSAGE_HEAD.size:
+                raise RecordFault(
+                    f"corrupt MCAP: a message record at byte {pos - length - 9} is {length} "
+                    f"bytes, shorter than its {MESSAGE_HEAD.size}-byte head"
+                )
+            ch, _, log_time, _ = MESSAGE_HEAD.unpack_from(body, 0)
+            yield (ch, log_time, body[MESSAGE_HEAD.size :])
         elif op in _READERS:
             yield _READERS[op].read(ReadDataStream(io.BytesIO(body)))
+
+
+def _chunk(body: bytes, at: int) -> Chunk:
+    """A chunk record's fields, each length checked against the record's bytes."""
+
+    def fault(what: str) -> RecordFault:
+        return RecordFault(f"corrupt MCAP: the chunk at byte {at} {what}")
+
+    if len(body) < 32:
+        raise fault(f"is {len(body)} bytes, shorter than its fixed fields")
+    start, end, size, crc = _CHUNK_HEAD.unpack_from(body, 0)
+    (n,) = struct.unpack_from("<I", body, 28)
+    if 32 + n + 8 > len(body):
+        raise fault(f"claims a compression name of {n} bytes, past its end")
+    comp = body[32 : 32 + n].decode()
+    (dlen,) = struct.unpack_from("<Q", body, 32 + n)
+    if 40 + n + dlen > len(body):
+        raise fault(f"claims {dlen} bytes of records, past its end ({len(body) - 40 - n} left)")
+    return Chunk(
+        compression=comp,
+        data=body[40 + n : 40 + n + dlen],
+        message_end_time=end,
+        message_start_time=start,
+        uncompressed_crc=crc,
+        uncompressed_size=size,
+    )
 
 
 _READERS: dict[int, Any] = {0x01: Header, 0x03: Schema, 0x04: Channel, 0x0C: Metadata}
@@ -696,7 +740,7 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
             except TraceError:
                 raise
             except Exception as exc:  # the record reader's failures: a corrupt or cut file
-                fault = _describe(exc)
+                fault = describe_fault(exc)
                 if not (seen_any and n_msgs):
                     raise TraceError(shown, fault) from exc
                 partial = f"{f.name}: {fault}"

@@ -232,12 +232,13 @@ class TraceContents:
     note: str = ""  # damage that lost nothing (the summary after a whole data section)
 
 
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MAX_NS = 2**63 - 1  # log times are int64 ns in every table
 
 
-class _Fault(Exception):
-    """A fault of the file found by this reader, already phrased for a user."""
+class RecordFault(Exception):
+    """A fault of the file found by a reader (this one, or the bag reader), already phrased for
+    a user."""
 
 
 class _Bounded:
@@ -261,7 +262,7 @@ class _Bounded:
             return data
         if n < 0:
             return self.read(self._left)
-        raise _Fault(
+        raise RecordFault(
             f"corrupt MCAP: a record at byte {self.offset} claims {n} bytes, "
             f"past the end of the file ({self._left} left)"
         )
@@ -276,21 +277,21 @@ class _Progress:
 
 
 def _records(stream: IO[bytes], max_inflate: int, progress: _Progress) -> Iterator[object]:
-    """The file's records in order, chunks broken up by _chunk_records (CRCs checked)."""
+    """The file's records in order, chunks broken up by chunk_records (CRCs checked)."""
     size = os.fstat(stream.fileno()).st_size
     bounded = _Bounded(stream, size)
     reader = StreamReader(bounded, validate_crcs=True, emit_chunks=True)  # type: ignore[arg-type]
     for rec in reader.records:
         progress.offset = bounded.offset
         if isinstance(rec, Chunk):
-            yield from _chunk_records(rec, max_inflate, bounded.offset)
+            yield from chunk_records(rec, max_inflate, bounded.offset)
         else:
             if isinstance(rec, DataEnd):
                 progress.data_end = True
             yield rec
 
 
-def _chunk_records(
+def chunk_records(
     chunk: Chunk, max_inflate: int = MAX_INFLATE, offset: int = -1
 ) -> Iterator[object]:
     """The records of one chunk: messages as (channel id, log time, data) tuples.
@@ -303,7 +304,7 @@ def _chunk_records(
     """
     where = f"the chunk ending at byte {offset}" if offset >= 0 else "a chunk"
     if chunk.uncompressed_size > max_inflate:
-        raise _Fault(
+        raise RecordFault(
             f"decompression bomb: {where} claims "
             f"{chunk.uncompressed_size} bytes uncompressed, over the limit of {max_inflate} "
             "(max_inflate)"
@@ -320,14 +321,14 @@ def _chunk_records(
         elif chunk.compression == "":
             data = chunk.data
         else:
-            raise _Fault(f"unsupported chunk compression {chunk.compression!r}")
+            raise RecordFault(f"unsupported chunk compression {chunk.compression!r}")
     except (zstandard.ZstdError, RuntimeError) as exc:
-        raise _Fault(
+        raise RecordFault(
             f"corrupt MCAP: {where} does not decompress "
             f"({chunk.compression}: {' '.join(str(exc).split())})"
         ) from exc
     if len(data) != chunk.uncompressed_size:
-        raise _Fault(
+        raise RecordFault(
             f"corrupt MCAP: {where} inflates to {len(data)} bytes, "
             f"not the {chunk.uncompressed_size} it claims"
         )
@@ -343,8 +344,10 @@ def _chunk_records(
         if end > n:
             raise ValueError("a record runs past the end of its chunk")
         if op == 0x05:
-            ch, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, body)
-            yield (ch, log_time, data[body + _MESSAGE_HEAD.size : end])
+            if length < MESSAGE_HEAD.size:
+                raise ValueError("a message record in a chunk is shorter than its head")
+            ch, _, log_time, _ = MESSAGE_HEAD.unpack_from(data, body)
+            yield (ch, log_time, data[body + MESSAGE_HEAD.size : end])
         elif op == 0x03:
             yield Schema.read(ReadDataStream(io.BytesIO(data[body:end])))
         elif op == 0x04:
@@ -441,7 +444,7 @@ def read_trace(
         except TraceError:
             raise
         except Exception as exc:  # any failure of the reader itself means a corrupt file
-            fault = _describe(exc)
+            fault = describe_fault(exc)
             if progress.data_end and meta_rec is not None:
                 note = f"nothing lost: the data section is whole, the summary after it is not ({fault})"
             elif not (salvage and seen_any and meta_rec is not None and messages["/nav/belief"]):
@@ -491,11 +494,11 @@ def _check_channel(name: str, ch: Channel, schemas: dict[int, Schema]) -> tuple[
     return (ch.topic, want)
 
 
-def _describe(exc: BaseException) -> str:
+def describe_fault(exc: BaseException) -> str:
     """A reader failure as a user reads it: what is wrong with the file, on one line."""
     name = type(exc).__name__
     text = " ".join(str(exc).split()) or name
-    if isinstance(exc, _Fault):
+    if isinstance(exc, RecordFault):
         return text
     if isinstance(exc, MemoryError):
         return "corrupt MCAP: a record claims more memory than this machine has (MemoryError)"

@@ -225,3 +225,42 @@ def test_odometry_read_at_fixed_offsets_matches_the_library(tmp_path: Path) -> N
     assert np.array_equal(got.odom.stamp, [w[0] for w in want])
     assert np.array_equal(got.odom.cols["x"], [w[1] for w in want])
     assert np.array_equal(got.odom.cols["vx"], [w[2] for w in want])
+
+
+def _first_record(data: bytes, op: int) -> int:
+    """Byte offset of the first record of opcode ``op`` in an MCAP file's data section."""
+    pos = 8
+    while data[pos] != op:
+        pos += 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
+    return pos
+
+
+@pytest.mark.parametrize(
+    ("field", "fault"),
+    [
+        ("record", "claims 4611686018427387904 bytes, past the end of the file"),
+        ("compression", "claims a compression name of 4000000000 bytes, past its end"),
+        ("records", "claims 4611686018427387904 bytes of records, past its end"),
+        ("short_chunk", "shorter than its fixed fields"),
+    ],
+)
+def test_lengths_in_records_are_checked_before_use(tmp_path: Path, field: str, fault: str) -> None:
+    good = straight_run().write_mcap(tmp_path / "good.mcap").read_bytes()
+    data = bytearray(good)
+    at = _first_record(good, 0x06)  # the first chunk: every message is in one
+    body = at + 9
+    if field == "record":
+        data[at + 1 : at + 9] = (1 << 62).to_bytes(8, "little")
+    elif field == "compression":
+        data[body + 28 : body + 32] = (4_000_000_000).to_bytes(4, "little")
+    elif field == "records":
+        n = int.from_bytes(good[body + 28 : body + 32], "little")
+        data[body + 32 + n : body + 40 + n] = (1 << 62).to_bytes(8, "little")
+    else:  # a chunk record 20 bytes long: its fixed fields do not fit
+        data[at + 1 : at + 9] = (20).to_bytes(8, "little")
+    bad = tmp_path / f"{field}.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(TraceError) as err:
+        read_bag(bad, load_config(), label=bad.name)
+    text = str(err.value)
+    assert text.startswith(bad.name) and fault in text and "\n" not in text, text
