@@ -7,6 +7,10 @@ topics:
   cmd_vel: /cmd_vel                 # geometry_msgs/msg/Twist or TwistStamped: the nominal speed
   tf: /tf                           # tf2_msgs/msg/TFMessage: odom -> base where /odom is absent
   goal: /goal_pose                  # geometry_msgs/msg/PoseStamped: the goal of each leg
+  # action goals, by service introspection (the navigator's own goals: used before /goal_pose)
+  navigate_to_pose: /navigate_to_pose/_action/send_goal/_service_event  # NavigateToPose
+  route_goal: /compute_and_track_route/_action/send_goal/_service_event  # ComputeAndTrackRoute
+                                    # or ComputeRoute (/compute_route/...): node ids or poses
   truth: /sitcost/truth             # simulated bags only: the true pose, for evaluation
 frames:
   map: map

@@ -13,7 +13,7 @@ from mcap.writer import Writer as McapWriter
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.rosbag2.enums import StoragePlugin
 
-from pipeline.formats.rosbag import REFERENCE
+from pipeline.formats.rosbag import EXTRA_MSGS, NAVIGATE_EVENT, REFERENCE, ROUTE_EVENT
 
 TS = REFERENCE
 T = TS.types
@@ -81,12 +81,80 @@ def goal(t_ns: int, x: float, y: float) -> Any:
     return T["geometry_msgs/msg/PoseStamped"](header=header(t_ns, "map"), pose=pose(x, y, 0.0))
 
 
+SEP = "=" * 80 + "\n"
+
+
+def schema_text(name: str) -> str:
+    """A type's ros2msg schema text as rosbag2 writes it: its definition, then every nested
+    type's after a ``MSG:`` line (rosbags' own generator knows no action types)."""
+
+    def own(n: str) -> str:
+        return EXTRA_MSGS.get(n) or TS.generate_msgdef(n, ros_version=2)[0].split(SEP)[0]
+
+    seen: list[str] = []
+
+    def walk(n: str) -> None:
+        for _, (_, field_spec) in TS.fielddefs[n][1]:
+            spec: Any = field_spec
+            while isinstance(spec, tuple):  # arrays and sequences: (element, size)
+                spec = spec[0] if not isinstance(spec[0], int) else spec[1]
+            if isinstance(spec, str) and spec in TS.fielddefs and spec not in seen:
+                seen.append(spec)
+                walk(spec)
+
+    walk(name)
+    return own(name) + "".join(f"\n{SEP}MSG: {d}\n{own(d)}" for d in seen)
+
+
+def goal_event(
+    t_ns: int,
+    kind: int,
+    seq: int,
+    x: float = 0.0,
+    y: float = 0.0,
+    *,
+    client: int = 1,
+    accepted: bool = True,
+    node: int | None = None,
+    frame: str = "map",
+) -> Any:
+    """A send_goal service event of NavigateToPose (``node`` None) or ComputeAndTrackRoute
+    (goal by graph ``node``; by pose when it is -1). ``kind``: ServiceEventInfo event_type
+    (0 request sent, 1 received, 2 response sent, 3 received)."""
+    route = node is not None
+    name = "ComputeAndTrackRoute" if route else "NavigateToPose"
+    A = f"nav2_msgs/action/{name}"
+    stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // S, nanosec=t_ns % S)
+    info = T["service_msgs/msg/ServiceEventInfo"](
+        event_type=kind,
+        stamp=stamp,
+        client_gid=np.full(16, client, dtype=np.uint8),
+        sequence_number=seq,
+    )
+    ps = T["geometry_msgs/msg/PoseStamped"](header=header(t_ns, frame), pose=pose(x, y, 0.0))
+    if route:
+        empty = T["geometry_msgs/msg/PoseStamped"](header=header(0, ""), pose=pose(0, 0, 0))
+        goal = T[f"{A}_Goal"](start_id=0, start=empty, goal_id=max(node or 0, 0), goal=ps,
+                              use_start=False, use_poses=node == -1)  # fmt: skip
+    else:
+        goal = T[f"{A}_Goal"](pose=ps, behavior_tree="")
+    uuid = T["unique_identifier_msgs/msg/UUID"](uuid=np.full(16, seq, dtype=np.uint8))
+    req = [T[f"{A}_SendGoal_Request"](goal_id=uuid, goal=goal)] if kind < 2 else []
+    res = [T[f"{A}_SendGoal_Response"](accepted=accepted, stamp=stamp)] if kind >= 2 else []
+    return T[f"{A}_SendGoal_Event"](info=info, request=req, response=res)
+
+
+NAVIGATE_TOPIC = "/navigate_to_pose/_action/send_goal/_service_event"
+ROUTE_TOPIC = "/compute_and_track_route/_action/send_goal/_service_event"
+
 TYPES = {
     "/particle_cloud": "nav2_msgs/msg/ParticleCloud",
     "/amcl_pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
     "/odom": "nav_msgs/msg/Odometry",
     "/cmd_vel": "geometry_msgs/msg/Twist",
     "/goal_pose": "geometry_msgs/msg/PoseStamped",
+    NAVIGATE_TOPIC: NAVIGATE_EVENT,
+    ROUTE_TOPIC: ROUTE_EVENT,
 }
 
 
@@ -97,6 +165,7 @@ class Bag:
     msgs: list[tuple[int, str, Any]] = field(default_factory=list)
     types: dict[str, str] = field(default_factory=lambda: dict(TYPES))
     custom: dict[str, str] = field(default_factory=dict)
+    schemas: dict[str, tuple[str, str]] = field(default_factory=dict)  # topic: encoding, text
 
     def add(self, t_ns: int, topic: str, msg: Any) -> None:
         self.msgs.append((t_ns, topic, msg))
@@ -110,11 +179,18 @@ class Bag:
         for k, v in sorted(self.custom.items()):
             w.set_custom_data(k, v)
         w.open()
-        conns = {t: w.add_connection(t, self.types[t], typestore=TS) for t in self.topics()}
+        conns = {t: self._connection(w, t) for t in self.topics()}
         for t_ns, topic, msg in sorted(self.msgs, key=lambda m: m[0]):
             w.write(conns[topic], t_ns, TS.serialize_cdr(msg, self.types[topic]))
         w.close()
         return path
+
+    def _connection(self, w: Rosbag2Writer, topic: str) -> Any:
+        name = self.types[topic]
+        if "/action/" not in name:
+            return w.add_connection(topic, name, typestore=TS)
+        # rosbags hashes no action type: the type hash (metadata only, never read) is left 0
+        return w.add_connection(topic, name, msgdef=schema_text(name), rihs01="RIHS01_" + "0" * 64)
 
     def write_mcap(self, path: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -126,8 +202,8 @@ class Bag:
                 w.add_metadata("rosbag2", {"serialized_metadata": text})
             ch = {}
             for t in self.topics():
-                text, _ = TS.generate_msgdef(self.types[t], ros_version=2)
-                sid = w.register_schema(name=self.types[t], encoding="ros2msg", data=text.encode())
+                enc, text = self.schemas.get(t, ("ros2msg", schema_text(self.types[t])))
+                sid = w.register_schema(name=self.types[t], encoding=enc, data=text.encode())
                 ch[t] = w.register_channel(topic=t, message_encoding="cdr", schema_id=sid)
             for i, (t_ns, topic, msg) in enumerate(sorted(self.msgs, key=lambda m: m[0])):
                 data = bytes(TS.serialize_cdr(msg, self.types[topic]))

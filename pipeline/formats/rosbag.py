@@ -49,6 +49,14 @@ CONFIG_NAME = "rosbag.yaml"  # a dataset's own mapping, beside its raw/ folder
 PARTICLE = "nav2_msgs/msg/Particle"
 PARTICLE_CLOUD = "nav2_msgs/msg/ParticleCloud"
 TRUE_POSE = "sitcost_msgs/msg/TruePose"
+# Action goals as recorded by service introspection (Jazzy and later: `ros2 bag record` of an
+# action's hidden `<action>/_action/send_goal/_service_event` topic, or `--action` on Kilted):
+# one event per goal request sent or received and per response, under the `<T>_SendGoal_Event`
+# type the rosidl generator derives from the .action file.
+NAVIGATE_EVENT = "nav2_msgs/action/NavigateToPose_SendGoal_Event"
+ROUTE_EVENT = "nav2_msgs/action/ComputeAndTrackRoute_SendGoal_Event"
+COMPUTE_ROUTE_EVENT = "nav2_msgs/action/ComputeRoute_SendGoal_Event"
+REQUEST_EVENTS = (0, 1)  # service_msgs/msg/ServiceEventInfo: REQUEST_SENT, REQUEST_RECEIVED
 ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "particle_cloud": (PARTICLE_CLOUD,),
     "amcl_pose": ("geometry_msgs/msg/PoseWithCovarianceStamped",),
@@ -56,9 +64,21 @@ ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "cmd_vel": ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"),
     "tf": ("tf2_msgs/msg/TFMessage",),
     "goal": ("geometry_msgs/msg/PoseStamped",),
+    "navigate_to_pose": (NAVIGATE_EVENT,),
+    "route_goal": (ROUTE_EVENT, COMPUTE_ROUTE_EVENT),
     "truth": (TRUE_POSE,),
 }
-# Definitions of the types that no ROS 2 distribution's core store holds.
+# Where a bag has several goal roles, the first present gives the legs: the navigator's own
+# goals (a /goal_pose from RViz becomes a NavigateToPose goal, and a route-following
+# navigator sends a ComputeAndTrackRoute goal for it: the same leg two or three times).
+GOAL_ROLES = ("navigate_to_pose", "route_goal", "goal")
+# nav2_route's goal (Kilted): graph node ids, or poses where use_poses is set
+_ROUTE_GOAL = (
+    "uint16 start_id\ngeometry_msgs/PoseStamped start\nuint16 goal_id\n"
+    "geometry_msgs/PoseStamped goal\nbool use_start\nbool use_poses\n"
+)
+# Definitions of the types that no ROS 2 distribution's core store holds (nav2_msgs' action
+# goals as the rosidl generator expands them; a bag's own schema records are what is parsed).
 EXTRA_MSGS: dict[str, str] = {
     PARTICLE: "geometry_msgs/Pose pose\nfloat64 weight\n",
     PARTICLE_CLOUD: "std_msgs/Header header\nnav2_msgs/Particle[] particles\n",
@@ -67,6 +87,24 @@ EXTRA_MSGS: dict[str, str] = {
         "std_msgs/Header header\nint32 state\nint32 cell\nint32 heading\nfloat64 slowdown\n"
         "geometry_msgs/Pose pose\n"
     ),
+    **{
+        f"nav2_msgs/action/{name}_{part}": text
+        for name, goal in (
+            ("NavigateToPose", "geometry_msgs/PoseStamped pose\nstring behavior_tree\n"),
+            ("ComputeAndTrackRoute", _ROUTE_GOAL),
+            ("ComputeRoute", _ROUTE_GOAL),
+        )
+        for part, text in (
+            ("Goal", goal),
+            ("SendGoal_Request", f"unique_identifier_msgs/UUID goal_id\n{name}_Goal goal\n"),
+            ("SendGoal_Response", "bool accepted\nbuiltin_interfaces/Time stamp\n"),
+            (
+                "SendGoal_Event",
+                f"service_msgs/ServiceEventInfo info\n{name}_SendGoal_Request[<=1] request\n"
+                f"{name}_SendGoal_Response[<=1] response\n",
+            ),
+        )
+    },
 }
 # Stamps before 2001-09-09 (1e9 s) are not UTC: a bag recorded in simulated time.
 MIN_UTC_NS = 1_000_000_000 * 1_000_000_000
@@ -197,7 +235,7 @@ class BagContents:
     amcl: Series | None  # x, y, yaw, cov (n, 36)
     odom: Series | None  # x, y, yaw, vx (from /odom, else /tf odom -> base)
     cmd_vel: Series | None  # vx, wz (log times where the message has no header)
-    goals: Series | None  # x, y
+    goals: Series | None  # x, y, yaw, node (a route goal's graph node id; else -1, x/y the pose)
     truth: Series | None  # state, cell, heading, slowdown
     messages: int  # messages decoded
     partial: str | None = None
@@ -454,7 +492,8 @@ def _decoder(
                 p = (*_xyz(pp.position), *_quat(pp.orientation))
                 cov = tuple(float(v) for v in m.pose.covariance) if with_cov else ()
             frame_ok(frame, cfg.map_frame, "header")
-            out.rows[role].append((stamp, p[0], p[1], float(yaw_of(*p[3:7])), cov))
+            last: Any = cov if with_cov else -1  # a goal pose names no graph node
+            out.rows[role].append((stamp, p[0], p[1], float(yaw_of(*p[3:7])), last))
 
         return pose
 
@@ -541,6 +580,36 @@ def _decoder(
             out.rows[role].append((stamp, tw[0], tw[5]))
 
         return cmd
+
+    if role in ("navigate_to_pose", "route_goal"):
+        by_node = role == "route_goal"
+
+        def action_goal(data: bytes, log_time: int, out: _Collect) -> None:
+            # one row per event: (stamp, x, y, yaw, graph node or -1, request key, kind);
+            # requests and responses pair up by client and sequence number (the request's
+            # UUID is not in the response); events logged without contents carry no goal
+            m = _des(ts, data, msgtype)
+            info = m.info
+            key = (bytes(info.client_gid), int(info.sequence_number))
+            stamp = _stamp(info) or log_time
+            if int(info.event_type) in REQUEST_EVENTS:
+                for req in m.request:
+                    g = req.goal
+                    node = -1
+                    if by_node and not g.use_poses:
+                        node, x, y, yaw = int(g.goal_id), math.nan, math.nan, math.nan
+                    else:
+                        ps = g.goal if by_node else g.pose
+                        frame_ok(ps.header.frame_id, cfg.map_frame, "goal pose")
+                        x, y, _ = _xyz(ps.pose.position)
+                        yaw = float(yaw_of(*_quat(ps.pose.orientation)))
+                    out.rows[role].append((stamp, x, y, yaw, node, key, True))
+            else:
+                for res in m.response:
+                    if not res.accepted:
+                        out.rows[role].append((stamp, 0.0, 0.0, 0.0, -1, key, False))
+
+        return action_goal
 
     def truth(data: bytes, log_time: int, out: _Collect) -> None:
         m = _des(ts, data, msgtype)
@@ -730,7 +799,7 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
                         _check_channel(rec, role, schemas, shown)
                         # the channel's own type, parsed from its schema record
                         name_ = topics[rec.topic]
-                        store = bag_typestore({name_: defs[name_]}, shown)
+                        store = _channel_store(role, name_, defs, shown)
                         fn = _channel_decoder(rec, role, schemas, store, cfg, shown)
                         if role == "tf":
                             fn = _later(fn)
@@ -786,6 +855,28 @@ def _channel_decoder(
     return _decoder(role, sch.name, fast, store, cfg, label, ch.topic)
 
 
+ACTION_ROLES = ("navigate_to_pose", "route_goal")
+
+
+def _channel_store(role: str, name: str, defs: dict[str, str], label: str) -> Typestore:
+    """The typestore of a channel's type: its schema record's. rosbag2 (to 2026 at least)
+    records an introspection event topic under the raw .srv / .action text, or no definition,
+    instead of the event message's: an action goal's type is then this reader's definition
+    (the rosidl expansion of nav2_msgs' .action file)."""
+    if role in ACTION_ROLES:
+        text = defs.get(name, "")
+        if "---" in (line.strip() for line in text.splitlines()):
+            return REFERENCE  # a .srv or .action file's text, not a message definition
+        try:
+            store = bag_typestore({name: defs[name]}, label)
+            if name in store.fielddefs:
+                return store
+        except (KeyError, TraceError):
+            pass
+        return REFERENCE
+    return bag_typestore({name: defs[name]}, label)
+
+
 def _check_channel(ch: Channel, role: str, schemas: dict[int, Schema], label: str) -> None:
     """A needed topic must carry CDR of one of its role's types under a ros2msg schema."""
     sch = schemas.get(ch.schema_id)
@@ -799,7 +890,7 @@ def _check_channel(ch: Channel, role: str, schemas: dict[int, Schema], label: st
             label,
             f"topic {ch.topic} has type {got!r}, expected {' or '.join(ROLE_TYPES[role])}",
         )
-    if sch.encoding != "ros2msg":
+    if sch.encoding != "ros2msg" and role not in ACTION_ROLES:
         raise TraceError(label, f"topic {ch.topic}: schema encoding {sch.encoding!r}, not ros2msg")
 
 
@@ -875,6 +966,13 @@ def _contents(
     odom = series("odom", ("x", "y", "yaw", "vx"))
     if odom is None:
         odom = series("tf", ("x", "y", "yaw", "vx"))
+    goals = None
+    for role in GOAL_ROLES:
+        if role != "goal":
+            out.rows[role] = _accepted_goals(out.rows[role])
+        goals = series(role, ("x", "y", "yaw", "node"))
+        if goals is not None:
+            break
     return BagContents(
         path=path,
         label=name,
@@ -884,11 +982,21 @@ def _contents(
         amcl=series("amcl_pose", ("x", "y", "yaw", "cov")),
         odom=odom,
         cmd_vel=series("cmd_vel", ("vx", "wz")),
-        goals=series("goal", ("x", "y", "yaw")),
+        goals=goals,
         truth=series("truth", ("state", "cell", "heading", "slowdown")),
         messages=n_msgs,
         partial=partial,
     )
+
+
+def _accepted_goals(rows: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
+    """Action goal events -> one row per goal request (its first event: the client's and the
+    server's events of one request are the same goal), less the requests the server refused."""
+    refused = {r[5] for r in rows if not r[6]}
+    first: dict[Any, tuple[Any, ...]] = {}
+    for r in sorted((r for r in rows if r[6]), key=lambda r: r[0]):
+        first.setdefault(r[5], r)
+    return [r for k, r in first.items() if k not in refused]
 
 
 def raw_inputs(raw: Path) -> list[Path]:

@@ -12,8 +12,9 @@ that native traces give, so that every later stage runs unchanged.
   Steps carry no sonar observation (-1): the Viterbi stage then takes the belief as evidence.
 - Situation: local time of day and day of week in the world's time zone (model/clock.py),
   the nominal speed (configured, else the median commanded speed while moving: never the time
-  average of cmd_vel, whose zeros while waiting are the cost to learn), the goal (nearest node of
-  the latest goal pose; each goal starts a leg), and the prior arc (the last arc between two
+  average of cmd_vel, whose zeros while waiting are the cost to learn), the goal (the latest
+  goal: a NavigateToPose or route action goal where recorded, else ``/goal_pose``; its graph
+  node, or the node nearest its pose; each goal starts a leg), and the prior arc (the last arc between two
   nodes that the belief's most likely state reached in turn).
 A bag whose clock jumps (stamps going back, odometry silent too long) is salvaged up to the
 jump; anything that cannot be read is rejected with a one-line reason.
@@ -269,6 +270,30 @@ def nominal_speed_cm_s(contents: BagContents, cfg: BagConfig) -> tuple[float, st
     return float(np.round(np.median(moving) * 100.0, 3)), "median commanded speed while moving"
 
 
+def goal_nodes(
+    world: World, x: np.ndarray, y: np.ndarray, node: np.ndarray, label: str
+) -> list[str]:
+    """Each goal's world node: a route goal's graph node (its nav2 id, or an alias merged into
+    a node), else the node nearest the goal pose."""
+    ids = sorted(world.nodes)
+    nxy = np.array([(world.nodes[i].x, world.nodes[i].y) for i in ids], dtype=np.float64)
+    by_nav2 = {
+        int(i): n.id
+        for n in world.nodes.values()
+        if n.nav2_id >= 0
+        for i in (n.nav2_id, *n.aliases)
+    }
+    out = []
+    for gx, gy, g in zip(x.tolist(), y.tolist(), node.tolist(), strict=True):
+        if g >= 0:
+            if int(g) not in by_nav2:
+                raise TraceError(label, f"route goal names graph node {int(g)}, not in the world")
+            out.append(by_nav2[int(g)])
+        else:
+            out.append(ids[int(np.argmin(np.hypot(nxy[:, 0] - gx, nxy[:, 1] - gy)))])
+    return out
+
+
 def prior_arcs(model: Model, modes: np.ndarray) -> np.ndarray:
     """Per step the last arc whose two end nodes the most likely state reached in turn, -1."""
     arc_of = {frozenset((a.u, a.v)): a.id for a in model.world.arcs.values()}
@@ -331,13 +356,8 @@ def bag_tables(
     measured = np.abs(_at(od.stamp, od.cols["vx"], t)) * 100.0
     if contents.goals is not None and len(contents.goals):
         gl = contents.goals
-        ids = sorted(world.nodes)
-        nxy = np.array([(world.nodes[i].x, world.nodes[i].y) for i in ids], dtype=np.float64)
+        goal_node = goal_nodes(world, gl.cols["x"], gl.cols["y"], gl.cols["node"], label)
         gi = np.searchsorted(gl.stamp, t, side="right") - 1
-        d = np.hypot(
-            nxy[None, :, 0] - gl.cols["x"][:, None], nxy[None, :, 1] - gl.cols["y"][:, None]
-        )
-        goal_node = np.array(ids, dtype=object)[np.argmin(d, axis=1)]
         goal = [str(goal_node[i]) if i >= 0 else "" for i in gi]
         leg = np.maximum(gi, 0)
     else:

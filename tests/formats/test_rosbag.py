@@ -20,7 +20,18 @@ from pipeline.formats.rosbag import (
     read_bag,
 )
 from tests.conftest import shared_mcaps
-from tests.nav2_bags import T0, TS, cloud, straight_run
+from tests.nav2_bags import (
+    NAVIGATE_TOPIC,
+    ROUTE_TOPIC,
+    SEP,
+    T0,
+    TS,
+    Bag,
+    S,
+    cloud,
+    goal_event,
+    straight_run,
+)
 
 
 def test_particle_array_matches_the_library_decoding() -> None:
@@ -264,3 +275,60 @@ def test_lengths_in_records_are_checked_before_use(tmp_path: Path, field: str, f
         read_bag(bad, load_config(), label=bad.name)
     text = str(err.value)
     assert text.startswith(bad.name) and fault in text and "\n" not in text, text
+
+
+def _with_action_goals(bag: Bag) -> Bag:
+    # goal 1 at (3, 0): the client's request, the server's copy, its acceptance; goal 2 at
+    # (5, 0), refused; goal 3 at (7, 0) from a second client, without a response recorded
+    for t, kind, seq, x, client, ok in (
+        (T0, 0, 1, 3.0, 1, True),
+        (T0 + S // 100, 1, 1, 3.0, 1, True),
+        (T0 + S // 50, 2, 1, 0.0, 1, True),
+        (T0 + 2 * S, 0, 2, 5.0, 1, True),
+        (T0 + 2 * S + S // 50, 2, 2, 0.0, 1, False),
+        (T0 + 4 * S, 1, 1, 7.0, 2, True),
+    ):
+        bag.add(t, NAVIGATE_TOPIC, goal_event(t, kind, seq, x, 0.0, client=client, accepted=ok))
+    return bag
+
+
+def test_navigate_to_pose_goals_from_their_service_events(tmp_path: Path) -> None:
+    bag = _with_action_goals(straight_run())  # and a /goal_pose at (8, 0) at T0
+    for p in (bag.write_mcap(tmp_path / "a.mcap"), bag.write_rosbag2(tmp_path / "a")):
+        got = read_bag(p, load_config())
+        assert got.topics[NAVIGATE_TOPIC] == "nav2_msgs/action/NavigateToPose_SendGoal_Event"
+        g = got.goals
+        assert g is not None  # the action's goals, not /goal_pose's: one per accepted request
+        assert g.stamp.tolist() == [T0, T0 + 4 * S]
+        assert g.cols["x"].tolist() == [3.0, 7.0] and g.cols["node"].tolist() == [-1, -1]
+    # without the action topic the goals are /goal_pose's
+    plain = read_bag(straight_run().write_mcap(tmp_path / "plain.mcap"), load_config())
+    assert plain.goals is not None and plain.goals.cols["x"].tolist() == [8.0]
+
+
+def test_route_goals_by_graph_node_or_by_pose(tmp_path: Path) -> None:
+    bag = straight_run()
+    bag.add(T0, ROUTE_TOPIC, goal_event(T0, 0, 1, node=24))
+    bag.add(T0 + S, ROUTE_TOPIC, goal_event(T0 + S, 0, 2, 4.0, 1.0, node=-1))  # use_poses
+    got = read_bag(bag.write_mcap(tmp_path / "r.mcap"), load_config())
+    assert got.goals is not None and got.goals.cols["node"].tolist() == [24, -1]
+    assert got.goals.cols["x"][1] == 4.0 and np.isnan(got.goals.cols["x"][0])
+    bag.add(T0 + 2 * S, ROUTE_TOPIC, goal_event(T0 + 2 * S, 0, 3, 1.0, 1.0, node=-1, frame="odom"))
+    bad = bag.write_mcap(tmp_path / "odom.mcap")
+    with pytest.raises(TraceError, match=f"{ROUTE_TOPIC}: goal pose frame 'odom'"):
+        read_bag(bad, load_config(), label=bad.name)
+
+
+def test_action_goals_under_rosbag2s_raw_action_schema(tmp_path: Path) -> None:
+    # rosbag2 records an introspection topic's schema as the raw .action text (or none): the
+    # reader then decodes the event with its own definition of the type
+    raw = (
+        f"{SEP}ACTION: nav2_msgs/action/NavigateToPose\ngeometry_msgs/PoseStamped pose\n"
+        "string behavior_tree\n---\nuint16 error_code\nstring error_msg\n---\n"
+        "geometry_msgs/PoseStamped current_pose\n"
+    )
+    for enc, text in (("ros2msg", raw), ("unknown", "")):
+        bag = _with_action_goals(straight_run())
+        bag.schemas[NAVIGATE_TOPIC] = (enc, text)
+        got = read_bag(bag.write_mcap(tmp_path / f"{enc}.mcap"), load_config())
+        assert got.goals is not None and got.goals.cols["x"].tolist() == [3.0, 7.0]

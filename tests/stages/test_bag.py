@@ -12,6 +12,7 @@ import polars as pl
 import pytest
 
 from pipeline.core import tables
+from pipeline.core.errors import TraceError
 from pipeline.core.paths import SHARED_DATA, DataPaths
 from pipeline.formats.rosbag import load_config, raw_inputs, read_bag
 from pipeline.model.datasets import RunSpec
@@ -19,12 +20,21 @@ from pipeline.model.pomdp import FORWARD, STOP, compile_world
 from pipeline.model.poses import states_of
 from pipeline.model.site import import_site
 from pipeline.model.world import load_world
-from pipeline.stages.bag import cloud_beliefs
+from pipeline.stages.bag import cloud_beliefs, goal_nodes
 from pipeline.stages.ingest import ingest_trace
 from pipeline.stages.simulate_bag import simulate_bag
 from pipeline.studies.evaluate import evaluate_recovery
 from pipeline.wiring.run import Settings, process_traces
-from tests.nav2_bags import T0, Bag, S, cloud, odom, straight_run
+from tests.nav2_bags import (
+    NAVIGATE_TOPIC,
+    T0,
+    Bag,
+    S,
+    cloud,
+    goal_event,
+    odom,
+    straight_run,
+)
 
 
 def _reason(dp: DataPaths, trace: str) -> tuple[str, bool]:
@@ -107,6 +117,32 @@ def test_steps_actions_speed_and_goal_from_the_nav2_topics(tmp_path: Path) -> No
     row = tables.read_partition("traces", dp.traces, "east").row(0, named=True)
     # the motion model advances a cell on a forward with the share of a metre the step covers
     assert '"advance":[0.75,0.25,0.0]' in row["noise"]
+
+
+def test_legs_and_goals_from_navigate_to_pose_action_goals(tmp_path: Path) -> None:
+    dp = DataPaths(tmp_path / "data")
+    bag = straight_run(n=30, step_m=0.25, dt_s=0.6)  # /goal_pose (8, 0) at T0: not used
+    for t, kind, seq, x in ((T0, 0, 1, 0.0), (T0 + 9 * S, 1, 2, 12.0), (T0 + 9 * S, 0, 2, 12.0)):
+        bag.add(t, NAVIGATE_TOPIC, goal_event(t, kind, seq, x, 0.0))
+    path = bag.write_mcap(dp.raw / "acts.mcap")
+    assert ingest_trace(path, dp).status == "ok"
+    steps = tables.read_partition("steps", dp.steps, "acts")
+    world = load_world("wean-lobby")
+    want = goal_nodes(world, np.array([0.0, 12.0]), np.zeros(2), np.array([-1, -1]), "x")
+    leg = steps["leg"].to_numpy()
+    secs = (steps["t_ns"].to_numpy() - T0) / S
+    assert (leg == (secs >= 9).astype(int)).all() and leg[-1] == 1  # the second goal at 9 s
+    assert steps["goal"].to_list() == [want[i] for i in leg]
+    assert want[0] != want[1]
+
+
+def test_route_goals_name_graph_nodes_by_their_nav2_ids() -> None:
+    depot = load_world("depot")
+    nan = np.full(3, np.nan)
+    # 24 is a node of the depot graph; 33 sits on 6 and was merged into it (an alias)
+    assert goal_nodes(depot, nan, nan, np.array([24, 33, 6]), "b") == ["24", "6", "6"]
+    with pytest.raises(TraceError, match=r"^b: route goal names graph node 999, not in the world"):
+        goal_nodes(depot, nan[:1], nan[:1], np.array([999]), "b")
 
 
 def test_a_gaussian_over_states_where_no_cloud_was_recorded(tmp_path: Path) -> None:

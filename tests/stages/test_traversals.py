@@ -121,7 +121,7 @@ def test_straight_route_gives_its_arcs_at_weight_about_one(model: Model) -> None
     assert w[4] > 1.0 and w[50] > 1.0
     # all the time is charged but the turns at the start, before the first arc (3 here)
     assert start_turns_s(model, states, steps) == 3 * TURN_S
-    assert ev["duration_s"].sum() == pytest.approx(steps["dt_s"].sum() - 3 * TURN_S)
+    assert ev["duration_s"].sum() == pytest.approx(float(steps["dt_s"].sum()) - 3 * TURN_S)
 
 
 def test_a_legs_goal_stop_and_turn_around_are_charged_to_no_arc(model: Model) -> None:
@@ -161,7 +161,7 @@ def test_missed_turn_is_charged_by_the_blame_policy(model: Model, blame: Blame) 
     by_arc = {t.arc: t for t in trs if t.kind == "traversal"}
     clean = {t.arc: t for t in path_traversals(model, CellRoutes(model), *walk(model, ROUTE))}
     # every second of the run after the start's turns is charged somewhere, whatever the policy
-    charged = steps["dt_s"].sum() - start_turns_s(model, states, steps)
+    charged = float(steps["dt_s"].sum()) - start_turns_s(model, states, steps)
     assert sum(t.time_s for t in trs) == pytest.approx(charged)
     # the detour: 3 m out, a turn-around (2 turns), 3 m back
     detour_s = 6 * 100.0 / SPEED + 2 * TURN_S
