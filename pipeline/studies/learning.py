@@ -351,7 +351,10 @@ def paper_findings(
 def schedule_findings(
     lookup: CostLookup, world: World, first_day: date, speed_cm_s: float
 ) -> list[dict[str, Any]]:
-    """Per schedule rule: the learned weight of its area inside its window and 6 h away."""
+    """Per schedule rule: the learned weight of its area inside its window and 6 h away (or, if
+    that is inside too, as for an all-day rule, at the same time on a day it does not hold),
+    and for a rule of some days only, also at the same time on the next day it does not hold
+    (``other_day``: what the day-of-week split learned)."""
     have = set(lookup.tree_arcs())
     out = []
     for rule in world.schedule:
@@ -368,12 +371,22 @@ def schedule_findings(
         midnight = datetime.combine(day, datetime.min.time())
         inside = midnight + timedelta(seconds=(rule.start_s + rule.end_s) // 2)
         outside = inside + timedelta(hours=6) if inside.hour < 18 else inside - timedelta(hours=6)
+        other = next(
+            (inside + timedelta(days=d) for d in range(1, 7)
+             if (inside + timedelta(days=d)).weekday() not in rule.days),
+            None,
+        )  # fmt: skip
+        if rule.active(outside) and other is not None:
+            outside = other
         row: dict[str, Any] = {
             "rule": rule.name,
             "slowdown": rule.slowdown,
             "arcs_with_trees": len(arcs),
         }
-        for key, when in (("inside", inside), ("outside", outside)):
+        times = [("inside", inside), ("outside", outside)]
+        if other is not None:
+            times.append(("other_day", other))
+        for key, when in times:
             w = lookup.weights(Situation(when, speed_cm_s), arcs).weights if arcs else {}
             row[key] = {
                 "when": when.isoformat(timespec="minutes"),

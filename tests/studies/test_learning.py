@@ -104,6 +104,10 @@ def test_learning_report_on_real_traces(trained: DataPaths) -> None:
         "morning coffee",
         "afternoon coffee",
     ]
+    # a weekday rule is also read at the same time on a day it does not hold (Saturday)
+    lunch = report["findings"]["schedule"][0]
+    inside, other = (datetime.fromisoformat(lunch[k]["when"]) for k in ("inside", "other_day"))
+    assert other.weekday() == 5 and other.time() == inside.time()
     b = report["planning_benefit"]
     assert [r["planner"] for r in b["simulation"]["rows"]] == list(ORDER)
     assert b["true_model"]["tasks"] == 16 and b["simulation"]["tasks"] == 4
