@@ -6,8 +6,10 @@ logs are named by a small YAML mapping (``datasets/rosbag.yaml``; a dataset may 
 ``<data>/rosbag.yaml``). Message types are parsed from the bag's own schema records with the
 ``rosbags`` type system; where a type's layout is the one this reader knows (the Jazzy
 definitions), its CDR is read directly (particle clouds as one NumPy array per message), else the
-library deserializes it. Files are read record by record, so a truncated or corrupt bag yields
-its readable prefix with the reason it stopped.
+library deserializes it. Goals come from NavigateToPose or nav2_route action goals (their
+send_goal service introspection events) where recorded, else from ``/goal_pose``. Files are read
+record by record, every length checked before use, so a truncated or corrupt bag yields its
+readable prefix with the reason it stopped.
 """
 
 from __future__ import annotations
