@@ -47,6 +47,7 @@ from pipeline.formats import foxglove
 from pipeline.formats.trace import TOPICS, TraceMeta, TraceWriter
 from pipeline.model import clock
 from pipeline.model.datasets import RunSpec
+from pipeline.model.planner import Planner
 from pipeline.model.pomdp import (
     ACTIONS,
     FEATURES,
@@ -102,11 +103,15 @@ def _arc_graph(world: World) -> nx.Graph | nx.DiGraph:
     return _GRAPHS[world.hash]
 
 
-def shortest_route(world: World, start: str, goal: str, when: datetime) -> list[int]:
-    """The default planner: arc ids of the shortest path by arc length (``when`` is unused)."""
-    g = _arc_graph(world)
-    nodes = nx.shortest_path(g, start, goal, weight="weight")
-    return [int(g.edges[u, v]["arc"]) for u, v in pairwise(nodes)]
+_DEFAULT_PLANNERS: dict[str, Planner] = {}
+
+
+def default_route(world: World, start: str, goal: str, when: datetime) -> list[int]:
+    """The default planner: model.planner.Planner with default costs (every weight 1.0), the
+    same planner the learning study's default routes come from (memoised by world hash)."""
+    if world.hash not in _DEFAULT_PLANNERS:
+        _DEFAULT_PLANNERS[world.hash] = Planner(world, None)
+    return _DEFAULT_PLANNERS[world.hash].plan(start, goal, when).arcs
 
 
 @dataclass(frozen=True)
@@ -635,7 +640,7 @@ def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> Simula
     """Simulate one run in memory (the file's metadata record comes first but holds the outcome,
     so the whole run is simulated before anything is written)."""
     planner: RoutePlanner = plan_route or (
-        ExploringRoutes(run.explore, run.seed) if run.explore > 0 else shortest_route
+        ExploringRoutes(run.explore, run.seed) if run.explore > 0 else default_route
     )
     model = run_model(run)
     world = model.world
@@ -715,9 +720,9 @@ def simulate_trace(
 ) -> Path:
     """Simulate one run and write ``out_dir/<trace>.mcap`` atomically; returns its path.
 
-    ``plan_route(world, start_node, goal_node, when) -> arc ids`` plans each leg (default: the
-    shortest path by arc length). Same run spec and planner -> byte-identical file. With
-    ``progress``, one line per trace goes to stderr.
+    ``plan_route(world, start_node, goal_node, when) -> arc ids`` plans each leg
+    (default: default_route, the planner with default costs). Same run spec and planner ->
+    byte-identical file. With ``progress``, one line per trace goes to stderr.
     """
     sim = simulate_run(run, plan_route)
     path = write_trace(sim, out_dir)

@@ -28,12 +28,12 @@ from pipeline.model.world import World, load_world
 from pipeline.stages.simulate import (
     Environment,
     RouteError,
+    default_route,
     desired_headings,
     kinematics,
     run_model,
     sampled_obs,
     sampled_state,
-    shortest_route,
     simulate_trace,
 )
 from pipeline.stages.train import train_all
@@ -135,7 +135,7 @@ def test_read_trace_round_trip(traces: list[Path]) -> None:
         }
         assert tc.world_text == world.source
         extra = tc.meta.extra
-        assert extra["recipe"] == "t" and extra["planner"] == "shortest_route"
+        assert extra["recipe"] == "t" and extra["planner"] == "default_route"
         assert int(extra["n_steps"]) == len(tc.messages["/nav/belief"])
         assert len(extra["stops"].split(",")) == int(extra["n_legs"]) + 1
 
@@ -312,7 +312,7 @@ def test_a_custom_planner_is_used_for_every_leg(tmp_path: Path) -> None:
 
 def test_a_broken_route_is_refused(tmp_path: Path) -> None:
     def broken(world: World, start: str, goal: str, when: datetime) -> list[int]:
-        return shortest_route(world, start, goal, when)[:-1]
+        return default_route(world, start, goal, when)[:-1]
 
     run = RunSpec("broken", "t", "wean-lobby", LOBBY_SEED, MONDAY)
     with pytest.raises(RouteError, match="not at goal"):
@@ -352,7 +352,7 @@ def test_sampling_follows_the_model() -> None:
 def test_desired_headings_follow_the_route_and_lead_back() -> None:
     world = load_world("wean-lobby")
     model = compile_world(world)
-    route = shortest_route(world, "O1", "O4", MONDAY)
+    route = default_route(world, "O1", "O4", MONDAY)
     assert 12 in route and 50 not in route
     goal = model.node_cell["O4"]
     want = desired_headings(model, route, goal)
@@ -387,13 +387,13 @@ def test_a_learned_planner_colours_the_map_by_cost_class(tmp_path: Path) -> None
 def test_routes_keep_one_way_arcs_one_way() -> None:
     from datetime import datetime
 
-    from pipeline.stages.simulate import ExploringRoutes, shortest_route
+    from pipeline.stages.simulate import ExploringRoutes, default_route
     from tests.model.test_site import one_way_site
 
     world = one_way_site()
     when = datetime(2024, 3, 4, 12, 0)
-    assert shortest_route(world, "1", "2", when) == [7]
-    assert shortest_route(world, "2", "1", when) == [8, 10]
+    assert default_route(world, "1", "2", when) == [7]
+    assert default_route(world, "2", "1", when) == [8, 10]
     for seed in range(5):
         assert 7 not in ExploringRoutes(1.0, seed)(world, "2", "1", when)
 
