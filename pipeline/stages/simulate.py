@@ -382,6 +382,23 @@ def random_obstacles(world: World, rng: np.random.Generator) -> dict[int, float]
     return {int(a): round(float(s), 3) for a, s in sorted(zip(chosen, slow, strict=True))}
 
 
+@dataclass(frozen=True)
+class RunDraws:
+    """A run's first draws: its commanded speed and its random obstacles."""
+
+    speed_draw: float  # the uniform draw in the robot's speed range, before rounding
+    speed_cm_s: float  # commanded: the draw rounded to 0.1 cm/s
+    obstacles: dict[int, float]
+
+
+def run_draws(world: World, rng: np.random.Generator) -> RunDraws:
+    """The speed and random obstacles of a run, the first draws of its generator (PCG64(seed)):
+    the learning study recomputes them to price a run's route (its control variate)."""
+    lo, hi = world.robot.speed_cm_s
+    draw = float(rng.uniform(lo, hi))
+    return RunDraws(draw, round(draw, 1), random_obstacles(world, rng))
+
+
 def task_stops(world: World, rng: np.random.Generator) -> list[str]:
     """The start and the goals of the run: the tour in order, or random distinct-in-a-row legs."""
     t = world.tasks
@@ -646,9 +663,9 @@ def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> Simula
     world = model.world
     # the per-run draws, in this order: speed, random obstacles, task, then the steps
     rng = np.random.Generator(np.random.PCG64(run.seed))
-    lo, hi = world.robot.speed_cm_s
-    speed = round(float(rng.uniform(lo, hi)), 1)
-    env = Environment(world, model, random_obstacles(world, rng))
+    draws = run_draws(world, rng)
+    speed = draws.speed_cm_s
+    env = Environment(world, model, draws.obstacles)
     stops = task_stops(world, rng)  # drawn even when given, so later draws stay the same
     if run.stops is not None:
         stops = list(run.stops)

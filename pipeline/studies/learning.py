@@ -18,10 +18,11 @@ reports/learning.json is its JSON serialisation (what the HTML report reads back
 
 from __future__ import annotations
 
+import math
 import statistics
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from datetime import date, datetime, timedelta
 from typing import Any, TypedDict, cast
 
@@ -39,7 +40,7 @@ from pipeline.model.costs import FEATURES, CostLookup, Situation, TrainingSettin
 from pipeline.model.datasets import Recipe, RunSpec
 from pipeline.model.planner import MODES, Planner
 from pipeline.model.world import World
-from pipeline.stages.simulate import simulate_run
+from pipeline.stages.simulate import run_draws, simulate_run
 from pipeline.stages.train import FittedTree, fit_all, fit_lookup, leaf_rows
 from pipeline.studies.evaluate import all_true_events
 from pipeline.studies.loop import mode_rounds
@@ -462,6 +463,87 @@ def travel_times(planner: Planner, tasks: list[Task], jobs: int) -> np.ndarray:
     return np.array(list(got))
 
 
+Route = tuple[int, ...]
+RunKey = tuple[int, Route]  # (seed, route): all a task run's travel time depends on
+
+
+@dataclass(frozen=True)
+class FixedRoute:
+    """A RoutePlanner that drives one route, planned beforehand."""
+
+    route: Route
+
+    def __call__(self, world: World, start: str, goal: str, when: datetime) -> list[int]:
+        return list(self.route)
+
+
+_WORKER_WORLD: list[World] = []
+
+
+def _set_world(world: World) -> None:
+    _WORKER_WORLD[:] = [world]
+
+
+def _route_travel(item: tuple[Task, Route]) -> float:
+    task, route = item
+    world = _WORKER_WORLD[0]
+    run = RunSpec(
+        trace="task",
+        recipe="benefit",
+        world=world.name,
+        seed=task.seed,
+        start=task.when,
+        stops=(task.start, task.goal),
+    )
+    sim = simulate_run(run, plan_route=FixedRoute(route))
+    return (sim.steps[-1].t_ns - sim.steps[0].t_ns) / 1e9
+
+
+def planned_routes(planner: Planner, tasks: list[Task]) -> list[Route]:
+    """Each task's route as the planner plans it at the task's start (a task's runs share it)."""
+    got: dict[tuple[str, str, datetime], Route] = {}
+    for t in tasks:
+        key = (t.start, t.goal, t.when)
+        if key not in got:
+            got[key] = tuple(planner.plan(t.start, t.goal, t.when).arcs)
+    return [got[(t.start, t.goal, t.when)] for t in tasks]
+
+
+def route_travel_times(
+    world: World,
+    tasks: list[Task],
+    routes: dict[str, list[Route]],
+    jobs: int,
+    done: dict[RunKey, float] | None = None,
+) -> dict[str, np.ndarray]:
+    """Simulated travel time (s) of every task run on every planner's route.
+
+    A run is a function of its seed and its route alone (one leg, planned once at its start),
+    so planners that choose the same route for a task share one simulated run, and so do later
+    calls given the same ``done`` (filled here): the same figures as simulating each planner's
+    runs, at the cost of the distinct routes only.
+    """
+    done = {} if done is None else done
+    todo: dict[RunKey, tuple[Task, Route]] = {}
+    for rs in routes.values():
+        for t, r in zip(tasks, rs, strict=True):
+            if (t.seed, r) not in done:
+                todo[(t.seed, r)] = (t, r)
+    got = parallel_map(
+        _route_travel,
+        list(todo.values()),
+        jobs,
+        initializer=_set_world,
+        initargs=(world,),
+        chunksize=64,
+    )
+    done.update(zip(todo, got, strict=True))
+    return {
+        k: np.array([done[(t.seed, r)] for t, r in zip(tasks, rs, strict=True)])
+        for k, rs in routes.items()
+    }
+
+
 def model_times(planner: Planner, oracle: OraclePlanner, tasks: list[Task]) -> np.ndarray:
     """Expected travel time (s) of each task's route under the true model (the oracle's costs).
 
@@ -473,6 +555,45 @@ def model_times(planner: Planner, oracle: OraclePlanner, tasks: list[Task]) -> n
             for t in tasks
         ]
     )
+
+
+def expected_slowdowns(world: World) -> dict[int, float]:
+    """Each arc's expected random-obstacle slowdown in one run: ``count`` of the eligible arcs
+    are drawn without replacement, each with a uniform slowdown (simulate.random_obstacles)."""
+    ro = world.random_obstacles
+    eligible = {a for a in world.arcs if not ro.exclude.contains(world.arcs[a])}
+    p = min(ro.count, len(eligible)) / len(eligible) if eligible else 0.0
+    extra = p * ((ro.slowdown[0] + ro.slowdown[1]) / 2 - 1.0)
+    return {a: 1.0 + extra if a in eligible else 1.0 for a in world.arcs}
+
+
+def route_controls(
+    oracle: OraclePlanner, tasks: list[Task], routes: list[Route]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The control variate of every simulated run: (control, its expectation), in seconds.
+
+    The control is the run's route (``routes``: one per task run) priced under the true model
+    at the run's own speed draw and with its own random obstacles, both recomputed from the run's
+    seed (simulate.run_draws); the expectation is the same route priced at the expected inverse
+    speed (uniform draw: ln(hi/lo)/(hi-lo)) and the expected slowdowns. It is exact: both draws
+    are independent of each other and of the route, and the cost is linear in each.
+    """
+    world = oracle.world
+    lo, hi = world.robot.speed_cm_s
+    inv_speed = math.log(hi / lo) / (hi - lo) if hi > lo else 1.0 / lo
+    slow = expected_slowdowns(world)
+    control, expected = [], []
+    for t, arcs in zip(tasks, routes, strict=True):
+        true_w, _ = oracle.situation_weights(t.when, t.goal, None)
+        draws = run_draws(world, np.random.Generator(np.random.PCG64(t.seed)))
+        metres = [world.arcs[a].length * 100.0 * true_w[a] for a in arcs]  # s at 1 cm/s
+        fixed = sum(world.arcs[a].blockage * world.arcs[a].recovery_s for a in arcs)
+        obstructed = sum(m * draws.obstacles.get(a, 1.0) for m, a in zip(metres, arcs, strict=True))
+        control.append(obstructed / draws.speed_draw + fixed)
+        expected.append(
+            sum(m * slow[a] for m, a in zip(metres, arcs, strict=True)) * inv_speed + fixed
+        )
+    return np.array(control), np.array(expected)
 
 
 def captured(default: np.ndarray, learned: np.ndarray, oracle: np.ndarray) -> float | None:
@@ -509,8 +630,18 @@ class SituationRow(TypedDict):
     mean_travel_s: dict[str, float]
 
 
+class Adjustment(TypedDict):
+    """How the regression-adjusted simulation figures were estimated (see adjusted_rows)."""
+
+    estimator: str
+    beta: float  # the pooled regression slope of travel time on the control's deviation
+    correlation: float  # of travel time and the control's deviation, within planners
+
+
 class PlanningBenefit(TypedDict):
     simulation: BenefitTable
+    simulation_adjusted: BenefitTable  # the same runs, regression-adjusted (adjusted_rows)
+    adjustment: Adjustment
     true_model: BenefitTable
     by_situation: list[SituationRow]
     situation_dependent_share: Share  # learned over arc_mean, of oracle over arc_mean (sim)
@@ -521,6 +652,7 @@ class CurvePoint(TypedDict):
     arcs_with_trees: int
     arcs_pooled: int
     simulation: list[PlannerRow]
+    simulation_adjusted: list[PlannerRow]
     true_model: list[PlannerRow]
 
 
@@ -607,6 +739,74 @@ def benefit_rows(times: dict[str, np.ndarray], repeats: int, seed: int) -> list[
     ]
 
 
+ESTIMATOR = (
+    "control variate: each run's travel time y minus beta x (c - E[c]), c = the run's route "
+    "priced under the true model at the run's own speed and random obstacles (from its seed), "
+    "E[c] = the same route at the expected speed and obstacles (exact), beta = the pooled "
+    "within-planner regression slope of y on c - E[c], refitted in every bootstrap resample; "
+    "unbiased for any fixed beta, since E[c - E[c]] = 0 run by run"
+)
+
+
+def adjusted_rows(
+    times: dict[str, np.ndarray],
+    controls: dict[str, tuple[np.ndarray, np.ndarray]],
+    repeats: int,
+    seed: int,
+) -> tuple[list[PlannerRow], Adjustment]:
+    """Every planner's regression-adjusted mean time and share (ESTIMATOR), in ORDER, with the
+    same task resamples as share_ci (so the plain and adjusted intervals compare)."""
+    names = [k for k in ORDER if k in times and k in controls]
+    y = np.stack([times[k] for k in names]).reshape(len(names), -1, repeats)
+    d = np.stack([controls[k][0] - controls[k][1] for k in names]).reshape(y.shape)
+    # per planner and task, sums over its runs: any resample of tasks is a sum of these
+    sums = {
+        "y": y.sum(axis=2),
+        "d": d.sum(axis=2),
+        "yd": (y * d).sum(axis=2),
+        "dd": (d * d).sum(axis=2),
+        "yy": (y * y).sum(axis=2),
+    }
+    n_tasks = y.shape[1]
+    idx = np.random.default_rng(seed).integers(n_tasks, size=(BOOTSTRAP, n_tasks))
+
+    def estimate(pick: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(adjusted means (planners, B), beta (B,), correlation (B,)) over task resamples."""
+        tot = {k: v[:, pick].sum(axis=-1) for k, v in sums.items()}  # (planners, B)
+        runs = pick.shape[-1] * repeats
+        cov = tot["yd"] - tot["y"] * tot["d"] / runs
+        var_d = tot["dd"] - tot["d"] ** 2 / runs
+        var_y = tot["yy"] - tot["y"] ** 2 / runs
+        beta = cov.sum(axis=0) / np.maximum(var_d.sum(axis=0), 1e-12)
+        corr = cov.sum(axis=0) / np.sqrt(np.maximum(var_d.sum(axis=0) * var_y.sum(axis=0), 1e-12))
+        return (tot["y"] - beta * tot["d"]) / runs, beta, corr
+
+    full, beta, corr = estimate(np.arange(n_tasks)[None, :])
+    boot, _, _ = estimate(idx)
+    col = {k: i for i, k in enumerate(names)}
+    base, best = col["default"], col["oracle"]
+    rows: list[PlannerRow] = []
+    for k in names:
+        m = full[:, 0]
+        gain = float(m[base] - m[best])
+        share: Share = {"share": None, "ci95": None}
+        if gain > 0:
+            ok = boot[base] - boot[best] > 0
+            shares = (boot[base][ok] - boot[col[k]][ok]) / (boot[base][ok] - boot[best][ok])
+            lo, hi = np.percentile(shares, [2.5, 97.5]) if shares.size else (np.nan, np.nan)
+            share = {
+                "share": round(float(m[base] - m[col[k]]) / gain, 4),
+                "ci95": [round(float(lo), 4), round(float(hi), 4)],
+            }
+        rows.append({"planner": k, "mean_travel_s": round(float(m[col[k]]), 2), "share": share})
+    adjustment: Adjustment = {
+        "estimator": ESTIMATOR,
+        "beta": round(float(beta[0]), 4),
+        "correlation": round(float(corr[0]), 4),
+    }
+    return rows, adjustment
+
+
 @dataclass(frozen=True)
 class Study:
     """What every part of the report reads: the dataset, its world, events, truth and tasks."""
@@ -625,6 +825,7 @@ class Study:
     jobs: int
     first_day: date
     speed_cm_s: float
+    runs: dict[RunKey, float] = field(default_factory=dict)  # simulated runs, shared (measure)
 
 
 def lookup_planners(
@@ -640,11 +841,19 @@ def lookup_planners(
     }
 
 
-def measure(study: Study, planners: dict[str, Planner]) -> tuple[dict[str, np.ndarray], ...]:
-    """(simulated times, expected times under the true model) of every planner's routes."""
-    sim = {k: travel_times(p, study.sim_tasks, study.jobs) for k, p in planners.items()}
+Controls = dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+def measure(
+    study: Study, planners: dict[str, Planner]
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], Controls]:
+    """(simulated times, expected times under the true model, the simulated runs' controls) of
+    every planner's routes (simulated runs shared through ``study.runs``)."""
+    routes = {k: planned_routes(p, study.sim_tasks) for k, p in planners.items()}
+    sim = route_travel_times(study.world, study.sim_tasks, routes, study.jobs, study.runs)
     model = {k: model_times(p, study.oracle, study.model_tasks) for k, p in planners.items()}
-    return sim, model
+    ctl = {k: route_controls(study.oracle, study.sim_tasks, r) for k, r in routes.items()}
+    return sim, model, ctl
 
 
 def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBenefit:
@@ -658,7 +867,7 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
         **lookup_planners(w, study.lookup, trees),
         "oracle": study.oracle,
     }
-    sim, model = measure(study, planners)
+    sim, model, ctl = measure(study, planners)
     obstructed = np.array(
         [any(v > 1.0 for v in schedule_weights(w, t.when).values()) for t in study.sim_tasks]
     )
@@ -672,6 +881,7 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
         if mask.any()
     ]
     r, seed = study.repeats, study.seed
+    adjusted, adjustment = adjusted_rows(sim, ctl, r, seed)
     return {
         "simulation": {
             "measure": "simulation",
@@ -679,6 +889,13 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
             "runs_per_task": r,
             "rows": benefit_rows(sim, r, seed),
         },
+        "simulation_adjusted": {
+            "measure": "simulation_adjusted",
+            "tasks": len(study.sim_tasks) // r,
+            "runs_per_task": r,
+            "rows": adjusted,
+        },
+        "adjustment": adjustment,
         "true_model": {
             "measure": "true_model",
             "tasks": len(study.model_tasks),
@@ -698,7 +915,7 @@ def learning_curve(study: Study, curve: tuple[int, ...], sim_tasks: int) -> list
     study = replace(study, sim_tasks=study.sim_tasks[: sim_tasks * study.repeats])
     traces = sorted(study.events["trace"].unique().to_list())
     default = Planner(study.world, None)
-    base_sim, base_model = measure(study, {"default": default, "oracle": study.oracle})
+    base_sim, base_model, base_ctl = measure(study, {"default": default, "oracle": study.oracle})
     points: list[CurvePoint] = []
     for n in [c for c in curve if c < len(traces)] + [len(traces)]:
         print(f"learning curve: {n} traces...", file=sys.stderr, flush=True)
@@ -710,15 +927,17 @@ def learning_curve(study: Study, curve: tuple[int, ...], sim_tasks: int) -> list
             **lookup_planners(study.world, got.lookup(), got.trees),
         }
         del planners["explore"]
-        sim, model = measure(study, planners)
+        sim, model, ctl = measure(study, planners)
         sim.update(base_sim)
         model.update(base_model)
+        ctl.update(base_ctl)
         points.append(
             {
                 "traces": n,
                 "arcs_with_trees": len(got.trees),
                 "arcs_pooled": len(set(got.priors) - set(got.trees)),
                 "simulation": benefit_rows(sim, study.repeats, study.seed),
+                "simulation_adjusted": adjusted_rows(sim, ctl, study.repeats, study.seed)[0],
                 "true_model": benefit_rows(model, 1, study.seed),
             }
         )

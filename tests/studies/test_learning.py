@@ -14,21 +14,28 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats import db
 from pipeline.formats.catalog import dataset_world
 from pipeline.model.costs import CostLookup
+from pipeline.model.datasets import RunSpec
 from pipeline.model.planner import Planner
 from pipeline.model.world import load_world
+from pipeline.stages.simulate import run_draws, simulate_run
 from pipeline.stages.train import train_all
 from pipeline.studies.evaluate import all_true_events, true_events
 from pipeline.studies.learning import (
     ORDER,
     OraclePlanner,
     StaticPlanner,
+    adjusted_rows,
     arc_means,
     benefit_tasks,
     captured,
     clear_weights,
+    expected_slowdowns,
     heldout_errors,
     learning_report,
     parse_report,
+    planned_routes,
+    route_controls,
+    route_travel_times,
     schedule_weights,
     share_ci,
     split_traces,
@@ -126,3 +133,87 @@ def test_share_intervals_resample_tasks() -> None:
     assert ci is not None and ci[0] < share < ci[1]
     assert ci[1] - ci[0] < 0.05  # common random numbers: a narrow interval
     assert share_ci(oracle, half, oracle, repeats=1, seed=0) == {"share": None, "ci95": None}
+
+
+def _oracle(dp: DataPaths) -> OraclePlanner:
+    world = dataset_world(dp)
+    return OraclePlanner(world, clear_weights(world, pl.concat(all_true_events(dp))))
+
+
+def test_shared_routes_are_simulated_once_with_the_same_times(trained: DataPaths) -> None:
+    world = dataset_world(trained)
+    tasks = benefit_tasks(world, 6, date(2024, 3, 4), seed=3, repeats=2)
+    planners = {"default": Planner(world, None), "oracle": _oracle(trained)}
+    routes = {k: planned_routes(p, tasks) for k, p in planners.items()}
+    done: dict[tuple[int, tuple[int, ...]], float] = {}
+    got = route_travel_times(world, tasks, routes, jobs=1, done=done)
+    distinct = {(t.seed, r) for rs in routes.values() for t, r in zip(tasks, rs, strict=True)}
+    assert set(done) == distinct  # one simulated run per distinct (seed, route)
+    for k, p in planners.items():  # the same figures as each planner's own runs
+        assert np.array_equal(got[k], travel_times(p, tasks, jobs=1))
+
+
+def test_the_control_variate_has_its_exact_mean_on_real_runs(trained: DataPaths) -> None:
+    world = dataset_world(trained)
+    oracle = _oracle(trained)
+    tasks = benefit_tasks(world, 40, date(2024, 3, 4), seed=5, repeats=2)
+    routes = planned_routes(Planner(world, None), tasks)
+    control, expected = route_controls(oracle, tasks, routes)
+    dev = control - expected
+    # E[c - E[c]] = 0 run by run: the mean deviation is within 3 standard errors of 0
+    assert abs(dev.mean()) < 3 * dev.std(ddof=1) / np.sqrt(dev.size)
+    assert dev.std() > 0 and np.all(expected > 0)
+    # the control is priced with the run's own draws: its speed and obstacles as simulated
+    t = tasks[0]
+    sim = simulate_run(RunSpec("c", "benefit", world.name, t.seed, t.when, stops=(t.start, t.goal)))
+    draws = run_draws(world, np.random.Generator(np.random.PCG64(t.seed)))
+    assert float(sim.meta.extra["commanded_speed_cm_s"]) == draws.speed_cm_s
+    assert orjson.loads(sim.meta.extra["obstacles"]) == {
+        str(a): s for a, s in draws.obstacles.items()
+    }
+    slow = expected_slowdowns(world)
+    ro = world.random_obstacles
+    assert sum(slow.values()) - len(slow) == pytest.approx(
+        ro.count * ((ro.slowdown[0] + ro.slowdown[1]) / 2 - 1)
+    )
+    times = travel_times(Planner(world, None), tasks, jobs=1)
+    assert np.corrcoef(times, dev)[0, 1] > 0  # slower draws, slower runs
+
+
+def _synthetic(
+    rng: np.random.Generator, m: dict[str, np.ndarray], repeats: int
+) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Runs y = task mean + 2 x (c - E[c]) + noise, c - E[c] of each planner's own route."""
+    n = m["default"].size
+    times, controls = {}, {}
+    for k, mean in m.items():
+        dev = rng.normal(0, 8, n * repeats)
+        expected = np.repeat(mean, repeats)
+        times[k] = expected + 2.0 * dev + rng.normal(0, 3, n * repeats)
+        controls[k] = (expected + dev, expected)
+    return times, controls
+
+
+def test_the_adjusted_share_is_unbiased_and_narrower_on_a_known_answer() -> None:
+    rng = np.random.default_rng(1)
+    n, repeats = 300, 2
+    base = rng.uniform(100, 200, n)
+    m = {"default": base + 10.0, "learned": base + 4.0, "oracle": base}  # share 0.6 exactly
+    plain, adjusted, widths, betas = [], [], [], []
+    for rep in range(60):
+        times, controls = _synthetic(rng, m, repeats)
+        rows, adj = adjusted_rows(times, controls, repeats, seed=rep)
+        learned = next(r for r in rows if r["planner"] == "learned")["share"]
+        raw = share_ci(times["default"], times["learned"], times["oracle"], repeats, seed=rep)
+        assert learned["share"] is not None and raw["share"] is not None
+        assert learned["ci95"] is not None and raw["ci95"] is not None
+        adjusted.append(learned["share"])
+        plain.append(raw["share"])
+        widths.append((learned["ci95"][1] - learned["ci95"][0], raw["ci95"][1] - raw["ci95"][0]))
+        betas.append(adj["beta"])
+    se = np.std(adjusted, ddof=1) / np.sqrt(len(adjusted))
+    assert abs(np.mean(adjusted) - 0.6) < 3 * se  # unbiased within Monte Carlo error
+    assert np.std(adjusted) < 0.5 * np.std(plain)  # the control's share of the noise is gone
+    w = np.array(widths)
+    assert np.all(w[:, 0] < w[:, 1])
+    assert np.mean(betas) == pytest.approx(2.0, abs=0.1)  # the slope the runs were made with
