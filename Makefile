@@ -38,7 +38,7 @@ _ := $(shell mkdir -p $(DATA)/.stamps && find $(DATA)/raw -maxdepth 2 \( -name '
 	-o -name metadata.yaml \) -printf '%P %s %T@\n' 2>/dev/null | sort > $(RAW_LIST).new; \
 	cmp -s $(RAW_LIST).new $(RAW_LIST) && rm -f $(RAW_LIST).new || mv -f $(RAW_LIST).new $(RAW_LIST))
 
-.PHONY: all help venv lock data process train eval learning eval-report report nav2 loop noise-curve test fuzz lint imports typecheck check bench \
+.PHONY: all help venv lock data process train eval learning learning-precise eval-report report nav2 loop noise-curve test fuzz lint imports typecheck check bench \
 	paper noisy grid-eval clean distclean
 
 all: venv ## set up, simulate the default dataset and run the whole pipeline
@@ -100,8 +100,15 @@ eval: process ## recovery accuracy against ground truth -> reports/recovery.json
 	$(SITCOST) eval --jobs $(JOBS) --out reports/recovery.json --key $(DATASET) \
 		$(if $(filter depot,$(DATASET)),--evidence $(EVIDENCE_MODES))
 
+# the study in `make` is the quick one; learning-precise has runs enough for the simulated
+# share's 95% interval to be within +-0.05 on the default dataset (README: what each costs)
+LEARNING_QUICK ?= --tasks 1000 --curve-tasks 500
+LEARNING_PRECISE ?= --tasks 8000 --curve-tasks 4000
 learning: train ## what learned costs are worth (findings, held-out, planning) -> reports/learning.json[DATASET]
-	$(SITCOST) learning --jobs $(JOBS) --out reports/learning.json --key $(DATASET)
+	$(SITCOST) learning --jobs $(JOBS) --out reports/learning.json --key $(DATASET) $(LEARNING_QUICK)
+
+learning-precise: train ## the same study with enough simulated runs for +-0.05 intervals -> reports/learning.json[DATASET]
+	$(SITCOST) learning --jobs $(JOBS) --out reports/learning.json --key $(DATASET) $(LEARNING_PRECISE)
 
 # the measurements the report shows, once per trained lookup; then the report
 EVALUATED := $(DATA)/.stamps/evaluated

@@ -45,7 +45,7 @@ from pipeline.stages.train import FittedTree, fit_all, fit_lookup, leaf_rows
 from pipeline.studies.evaluate import all_true_events
 from pipeline.studies.loop import mode_rounds
 
-FORMAT = "sitcost-learning/2"
+FORMAT = "sitcost-learning/3"
 
 # Haigh & Veloso section 6.1, for the side-by-side table.
 PAPER = {
@@ -434,37 +434,9 @@ def benefit_tasks(
     return out
 
 
-_WORKER_PLANNER: list[Planner] = []
-
-
-def _set_planner(planner: Planner) -> None:
-    _WORKER_PLANNER[:] = [planner]
-
-
-def _travel(task: Task) -> float:
-    planner = _WORKER_PLANNER[0]
-    run = RunSpec(
-        trace="task",
-        recipe="benefit",
-        world=planner.world.name,
-        seed=task.seed,
-        start=task.when,
-        stops=(task.start, task.goal),
-    )
-    sim = simulate_run(run, plan_route=planner.plan_route)
-    return (sim.steps[-1].t_ns - sim.steps[0].t_ns) / 1e9
-
-
-def travel_times(planner: Planner, tasks: list[Task], jobs: int) -> np.ndarray:
-    """Actual simulated travel time (s) of every task with the routes of this planner."""
-    got = parallel_map(
-        _travel, tasks, jobs, initializer=_set_planner, initargs=(planner,), chunksize=64
-    )
-    return np.array(list(got))
-
-
 Route = tuple[int, ...]
 RunKey = tuple[int, Route]  # (seed, route): all a task run's travel time depends on
+Controls = dict[str, tuple[np.ndarray, np.ndarray]]  # planner -> (control, expectation) per run
 
 
 @dataclass(frozen=True)
@@ -544,6 +516,12 @@ def route_travel_times(
     }
 
 
+def travel_times(planner: Planner, tasks: list[Task], jobs: int) -> np.ndarray:
+    """Actual simulated travel time (s) of every task with the routes of this planner."""
+    routes = {"planner": planned_routes(planner, tasks)}
+    return route_travel_times(planner.world, tasks, routes, jobs)["planner"]
+
+
 def model_times(planner: Planner, oracle: OraclePlanner, tasks: list[Task]) -> np.ndarray:
     """Expected travel time (s) of each task's route under the true model (the oracle's costs).
 
@@ -568,32 +546,40 @@ def expected_slowdowns(world: World) -> dict[int, float]:
 
 
 def route_controls(
-    oracle: OraclePlanner, tasks: list[Task], routes: list[Route]
-) -> tuple[np.ndarray, np.ndarray]:
-    """The control variate of every simulated run: (control, its expectation), in seconds.
+    oracle: OraclePlanner, tasks: list[Task], routes: dict[str, list[Route]]
+) -> Controls:
+    """The control variate of every simulated run of every planner: (control, its expectation),
+    in seconds (``routes``: each planner's route of each task run).
 
-    The control is the run's route (``routes``: one per task run) priced under the true model
-    at the run's own speed draw and with its own random obstacles, both recomputed from the run's
-    seed (simulate.run_draws); the expectation is the same route priced at the expected inverse
-    speed (uniform draw: ln(hi/lo)/(hi-lo)) and the expected slowdowns. It is exact: both draws
-    are independent of each other and of the route, and the cost is linear in each.
+    The control is the run's route priced under the true model at the run's own speed draw and
+    with its own random obstacles, both recomputed from the run's seed (simulate.run_draws); the
+    expectation is the same route priced at the expected inverse speed (uniform draw:
+    ln(hi/lo)/(hi-lo)) and the expected slowdowns. It is exact: both draws are independent of
+    each other and of the route, and the cost is linear in each.
     """
     world = oracle.world
     lo, hi = world.robot.speed_cm_s
     inv_speed = math.log(hi / lo) / (hi - lo) if hi > lo else 1.0 / lo
     slow = expected_slowdowns(world)
-    control, expected = [], []
-    for t, arcs in zip(tasks, routes, strict=True):
-        true_w, _ = oracle.situation_weights(t.when, t.goal, None)
-        draws = run_draws(world, np.random.Generator(np.random.PCG64(t.seed)))
-        metres = [world.arcs[a].length * 100.0 * true_w[a] for a in arcs]  # s at 1 cm/s
-        fixed = sum(world.arcs[a].blockage * world.arcs[a].recovery_s for a in arcs)
-        obstructed = sum(m * draws.obstacles.get(a, 1.0) for m, a in zip(metres, arcs, strict=True))
-        control.append(obstructed / draws.speed_draw + fixed)
-        expected.append(
-            sum(m * slow[a] for m, a in zip(metres, arcs, strict=True)) * inv_speed + fixed
-        )
-    return np.array(control), np.array(expected)
+    draws = {t.seed: run_draws(world, np.random.Generator(np.random.PCG64(t.seed))) for t in tasks}
+    true_w: dict[datetime, dict[int, float]] = {}
+    for t in tasks:
+        if t.when not in true_w:
+            true_w[t.when] = oracle.situation_weights(t.when, t.goal, None)[0]
+    out: Controls = {}
+    for k, rs in routes.items():
+        control, expected = [], []
+        for t, arcs in zip(tasks, rs, strict=True):
+            d, w = draws[t.seed], true_w[t.when]
+            metres = [world.arcs[a].length * 100.0 * w[a] for a in arcs]  # s at 1 cm/s
+            fixed = sum(world.arcs[a].blockage * world.arcs[a].recovery_s for a in arcs)
+            obstructed = sum(m * d.obstacles.get(a, 1.0) for m, a in zip(metres, arcs, strict=True))
+            control.append(obstructed / d.speed_draw + fixed)
+            expected.append(
+                sum(m * slow[a] for m, a in zip(metres, arcs, strict=True)) * inv_speed + fixed
+            )
+        out[k] = (np.array(control), np.array(expected))
+    return out
 
 
 def captured(default: np.ndarray, learned: np.ndarray, oracle: np.ndarray) -> float | None:
@@ -841,19 +827,29 @@ def lookup_planners(
     }
 
 
-Controls = dict[str, tuple[np.ndarray, np.ndarray]]
-
-
 def measure(
     study: Study, planners: dict[str, Planner]
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], Controls]:
     """(simulated times, expected times under the true model, the simulated runs' controls) of
-    every planner's routes (simulated runs shared through ``study.runs``)."""
-    routes = {k: planned_routes(p, study.sim_tasks) for k, p in planners.items()}
-    sim = route_travel_times(study.world, study.sim_tasks, routes, study.jobs, study.runs)
-    model = {k: model_times(p, study.oracle, study.model_tasks) for k, p in planners.items()}
-    ctl = {k: route_controls(study.oracle, study.sim_tasks, r) for k, r in routes.items()}
-    return sim, model, ctl
+    every planner's routes (simulated runs shared through ``study.runs``; each planner plans a
+    task once, for its runs and for the true model)."""
+    sim_t, model_t = study.sim_tasks, study.model_tasks
+    routes, model = {}, {}
+    for k, p in planners.items():
+        got = dict(zip(_keys(sim_t + model_t), planned_routes(p, sim_t + model_t), strict=True))
+        routes[k] = [got[key] for key in _keys(sim_t)]
+        model[k] = np.array(
+            [
+                study.oracle.route_cost(list(got[key]), t.when, t.goal)
+                for t, key in zip(model_t, _keys(model_t), strict=True)
+            ]
+        )
+    sim = route_travel_times(study.world, sim_t, routes, study.jobs, study.runs)
+    return sim, model, route_controls(study.oracle, sim_t, routes)
+
+
+def _keys(tasks: list[Task]) -> list[tuple[str, str, datetime]]:
+    return [(t.start, t.goal, t.when) for t in tasks]
 
 
 def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBenefit:

@@ -149,16 +149,20 @@ def test_shared_routes_are_simulated_once_with_the_same_times(trained: DataPaths
     got = route_travel_times(world, tasks, routes, jobs=1, done=done)
     distinct = {(t.seed, r) for rs in routes.values() for t, r in zip(tasks, rs, strict=True)}
     assert set(done) == distinct  # one simulated run per distinct (seed, route)
-    for k, p in planners.items():  # the same figures as each planner's own runs
-        assert np.array_equal(got[k], travel_times(p, tasks, jobs=1))
+    for k, p in planners.items():  # the same figures as runs the planner plans itself
+        for i, t in enumerate(tasks[:4]):
+            run = RunSpec("own", "benefit", world.name, t.seed, t.when, stops=(t.start, t.goal))
+            sim = simulate_run(run, plan_route=p.plan_route)
+            assert got[k][i] == (sim.steps[-1].t_ns - sim.steps[0].t_ns) / 1e9
+        assert np.array_equal(got[k], travel_times(p, tasks, jobs=2))
 
 
 def test_the_control_variate_has_its_exact_mean_on_real_runs(trained: DataPaths) -> None:
     world = dataset_world(trained)
     oracle = _oracle(trained)
     tasks = benefit_tasks(world, 40, date(2024, 3, 4), seed=5, repeats=2)
-    routes = planned_routes(Planner(world, None), tasks)
-    control, expected = route_controls(oracle, tasks, routes)
+    routes = {"default": planned_routes(Planner(world, None), tasks)}
+    control, expected = route_controls(oracle, tasks, routes)["default"]
     dev = control - expected
     # E[c - E[c]] = 0 run by run: the mean deviation is within 3 standard errors of 0
     assert abs(dev.mean()) < 3 * dev.std(ddof=1) / np.sqrt(dev.size)

@@ -771,13 +771,22 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> str:
         )
     )
     by_model = {r["planner"]: r for r in model["rows"]}
+    by_adj = {r["planner"]: r for r in pb["simulation_adjusted"]["rows"]}
     out += table(
-        ["planner", "mean s (sim)", "share (sim)", "mean s (true model)", "share (true model)"],
+        [
+            "planner",
+            "mean s (sim)",
+            "share (sim)",
+            "share (sim, adjusted)",
+            "mean s (true model)",
+            "share (true model)",
+        ],
         [
             [
                 r["planner"],
                 r["mean_travel_s"],
                 _share_text(r["share"]),
+                _share_text(by_adj[r["planner"]]["share"]) if r["planner"] in by_adj else "",
                 by_model[r["planner"]]["mean_travel_s"] if r["planner"] in by_model else None,
                 _share_text(by_model[r["planner"]]["share"]) if r["planner"] in by_model else "",
             ]
@@ -790,7 +799,9 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> str:
         "standard error; arc_mean and hour_of_week = per-arc (hour-of-week) mean weights. "
         "Share of the learned planner's improvement over the per-arc mean, of the oracle's: "
         + _share_text(pb["situation_dependent_share"])
-        + "."
+        + ". Adjusted: the same runs with a "
+        + pb["adjustment"]["estimator"]
+        + f" (beta {pb['adjustment']['beta']:.3f})."
     )
     out += table(
         ["situation", "runs", *names],
@@ -860,7 +871,8 @@ def _curve_parts(curve: list[CurvePoint]) -> str:
     out += table(
         ["traces", "arcs with trees", "arcs pooled"]
         + [f"{n} (true model)" for n in names]
-        + [f"{n} (sim)" for n in names],
+        + [f"{n} (sim)" for n in names]
+        + [f"{n} (sim, adjusted)" for n in names],
         [
             [
                 p["traces"],
@@ -872,6 +884,12 @@ def _curve_parts(curve: list[CurvePoint]) -> str:
                 ],
                 *[
                     _share_text(next(r["share"] for r in p["simulation"] if r["planner"] == n))
+                    for n in names
+                ],
+                *[
+                    _share_text(
+                        next(r["share"] for r in p["simulation_adjusted"] if r["planner"] == n)
+                    )
                     for n in names
                 ],
             ]
