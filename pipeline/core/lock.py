@@ -1,5 +1,6 @@
 """One run at a time per data root: an exclusive lock on ``<root>/.lock`` (flock), held for a
-whole command that writes the per-trace tables or the models.
+whole command that writes the per-trace tables or the models; commands that only read them
+(eval, learning) hold it shared, so they run beside each other but never beside a writer.
 
 Two runs on one root would otherwise interleave: one run's ingest removes the partitions that the
 other is reading, and the reader records a rejection. The second run waits (saying for whom) and
@@ -24,18 +25,21 @@ LOCK_NAME = ".lock"
 
 
 @contextmanager
-def data_lock(root: Path, what: str, wait: bool = True) -> Iterator[None]:
+def data_lock(root: Path, what: str, wait: bool = True, shared: bool = False) -> Iterator[None]:
     """Hold ``root``'s lock for the block; ``what`` says what this run does (for others' message).
+    ``shared``: a reader's lock (many readers at once, no writer beside them).
 
     Waits for a holder, printing one line to stderr, or raises DataLocked when ``wait`` is off.
-    Not re-entrant: take it once per command."""
+    Not re-entrant: take it once per command (a process that holds it and asks again waits for
+    itself)."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     path = root / LOCK_NAME
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    mode = fcntl.LOCK_SH if shared else fcntl.LOCK_EX
     try:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, mode | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _holder(path)
             if not wait:
@@ -46,7 +50,7 @@ def data_lock(root: Path, what: str, wait: bool = True) -> Iterator[None]:
                 flush=True,
             )
             t0 = time.monotonic()
-            fcntl.flock(fd, fcntl.LOCK_EX)
+            fcntl.flock(fd, mode)
             print(
                 f"sitcost: {root} is free after {time.monotonic() - t0:.1f} s; going on",
                 file=sys.stderr,

@@ -158,14 +158,17 @@ def _merge_into(path: Path, key: str, value: object) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from pipeline.core.lock import data_lock
     from pipeline.studies.evaluate import evaluate_recovery
 
-    report = evaluate_recovery(_dp(args), jobs=args.jobs)
-    if args.evidence:  # bags: the Viterbi evidence alternatives, measured side by side
-        from pipeline.studies.evaluate import evidence_study
+    # a reader: beside other readers, never beside a run rewriting the tables it reads
+    with data_lock(_dp(args).root, "sitcost eval", shared=True):
+        report = evaluate_recovery(_dp(args), jobs=args.jobs)
+        if args.evidence:  # bags: the Viterbi evidence alternatives, measured side by side
+            from pipeline.studies.evaluate import evidence_study
 
-        modes = tuple(m for m in args.evidence.split(",") if m)
-        report["evidence"] = evidence_study(_dp(args), modes, jobs=args.jobs)
+            modes = tuple(m for m in args.evidence.split(",") if m)
+            report["evidence"] = evidence_study(_dp(args), modes, jobs=args.jobs)
     if args.out:
         _merge_into(Path(args.out), args.key or Path(args.data).name, report)
     print(_dump(report))
@@ -392,18 +395,22 @@ def cmd_learning(args: argparse.Namespace) -> int:
         start, rounds, per_round = (int(x) for x in args.loop.split(","))
         loop = (load_recipe(args.loop_recipe), start, rounds, per_round)
         command += f" --loop-recipe {args.loop_recipe} --loop {args.loop}"
-    report = learning_report(
-        _dp(args),
-        tasks=args.tasks,
-        curve=curve,
-        jobs=args.jobs,
-        seed=args.seed,
-        repeats=args.repeats,
-        model_tasks=args.model_tasks,
-        command=command,
-        loop=loop,
-        curve_tasks=args.curve_tasks,
-    )
+    from pipeline.core.lock import data_lock
+
+    # a reader of the dataset (the loop rounds run in a scratch root of their own)
+    with data_lock(_dp(args).root, "sitcost learning", shared=True):
+        report = learning_report(
+            _dp(args),
+            tasks=args.tasks,
+            curve=curve,
+            jobs=args.jobs,
+            seed=args.seed,
+            repeats=args.repeats,
+            model_tasks=args.model_tasks,
+            command=command,
+            loop=loop,
+            curve_tasks=args.curve_tasks,
+        )
     if args.out:
         _merge_into(Path(args.out), args.key or Path(args.data).name, report)
     print(_dump(report))

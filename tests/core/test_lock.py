@@ -17,14 +17,23 @@ TRY = """
 import sys
 from pathlib import Path
 from pipeline.core.lock import data_lock
-with data_lock(Path(sys.argv[1]), "the other run", wait=sys.argv[2] == "wait"):
+with data_lock(
+    Path(sys.argv[1]), "the other run", wait=sys.argv[2] == "wait", shared=sys.argv[3] == "shared"
+):
     print("got it", flush=True)
 """
 
 
-def _other(root: Path, wait: bool) -> subprocess.Popen[str]:
+def _other(root: Path, wait: bool, shared: bool = False) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-c", TRY, str(root), "wait" if wait else "stop"],
+        [
+            sys.executable,
+            "-c",
+            TRY,
+            str(root),
+            "wait" if wait else "stop",
+            "shared" if shared else "x",
+        ],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -58,3 +67,20 @@ def test_the_lock_is_released_on_error(tmp_path: Path) -> None:
         data_lock(tmp_path, "fourth", wait=False),
     ):
         pass
+
+
+def test_readers_share_the_lock_and_a_writer_waits_for_them(tmp_path: Path) -> None:
+    root = tmp_path / "d"
+    with data_lock(root, "sitcost learning", shared=True):
+        out, err = _other(root, wait=False).communicate(timeout=60)
+        assert out == "" and "in use by sitcost learning (pid" in err  # a writer is kept out
+        out, _ = _other(root, wait=False, shared=True).communicate(timeout=60)
+        assert out == "got it\n"  # another reader (eval) beside it
+        writer = _other(root, wait=True)
+        time.sleep(1.0)
+        assert writer.poll() is None
+    out, err = writer.communicate(timeout=60)
+    assert out == "got it\n" and "going on" in err
+    with data_lock(root, "sitcost process"):  # and a reader waits for a writer
+        out, err = _other(root, wait=False, shared=True).communicate(timeout=60)
+        assert out == "" and "in use by sitcost process (pid" in err
