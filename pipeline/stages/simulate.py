@@ -47,6 +47,7 @@ from pipeline.formats import foxglove
 from pipeline.formats.trace import TOPICS, TraceMeta, TraceWriter
 from pipeline.model import clock
 from pipeline.model.datasets import RunSpec
+from pipeline.model.planner import Planner
 from pipeline.model.pomdp import (
     ACTIONS,
     FEATURES,
@@ -102,11 +103,15 @@ def _arc_graph(world: World) -> nx.Graph | nx.DiGraph:
     return _GRAPHS[world.hash]
 
 
-def shortest_route(world: World, start: str, goal: str, when: datetime) -> list[int]:
-    """The default planner: arc ids of the shortest path by arc length (``when`` is unused)."""
-    g = _arc_graph(world)
-    nodes = nx.shortest_path(g, start, goal, weight="weight")
-    return [int(g.edges[u, v]["arc"]) for u, v in pairwise(nodes)]
+_DEFAULT_PLANNERS: dict[str, Planner] = {}
+
+
+def default_route(world: World, start: str, goal: str, when: datetime) -> list[int]:
+    """The default planner: model.planner.Planner with default costs (every weight 1.0), the
+    same planner the learning study's default routes come from (memoised by world hash)."""
+    if world.hash not in _DEFAULT_PLANNERS:
+        _DEFAULT_PLANNERS[world.hash] = Planner(world, None)
+    return _DEFAULT_PLANNERS[world.hash].plan(start, goal, when).arcs
 
 
 @dataclass(frozen=True)
@@ -377,6 +382,23 @@ def random_obstacles(world: World, rng: np.random.Generator) -> dict[int, float]
     return {int(a): round(float(s), 3) for a, s in sorted(zip(chosen, slow, strict=True))}
 
 
+@dataclass(frozen=True)
+class RunDraws:
+    """A run's first draws: its commanded speed and its random obstacles."""
+
+    speed_draw: float  # the uniform draw in the robot's speed range, before rounding
+    speed_cm_s: float  # commanded: the draw rounded to 0.1 cm/s
+    obstacles: dict[int, float]
+
+
+def run_draws(world: World, rng: np.random.Generator) -> RunDraws:
+    """The speed and random obstacles of a run, the first draws of its generator (PCG64(seed)):
+    the learning study recomputes them to price a run's route (its control variate)."""
+    lo, hi = world.robot.speed_cm_s
+    draw = float(rng.uniform(lo, hi))
+    return RunDraws(draw, round(draw, 1), random_obstacles(world, rng))
+
+
 def task_stops(world: World, rng: np.random.Generator) -> list[str]:
     """The start and the goals of the run: the tour in order, or random distinct-in-a-row legs."""
     t = world.tasks
@@ -635,15 +657,15 @@ def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> Simula
     """Simulate one run in memory (the file's metadata record comes first but holds the outcome,
     so the whole run is simulated before anything is written)."""
     planner: RoutePlanner = plan_route or (
-        ExploringRoutes(run.explore, run.seed) if run.explore > 0 else shortest_route
+        ExploringRoutes(run.explore, run.seed) if run.explore > 0 else default_route
     )
     model = run_model(run)
     world = model.world
     # the per-run draws, in this order: speed, random obstacles, task, then the steps
     rng = np.random.Generator(np.random.PCG64(run.seed))
-    lo, hi = world.robot.speed_cm_s
-    speed = round(float(rng.uniform(lo, hi)), 1)
-    env = Environment(world, model, random_obstacles(world, rng))
+    draws = run_draws(world, rng)
+    speed = draws.speed_cm_s
+    env = Environment(world, model, draws.obstacles)
     stops = task_stops(world, rng)  # drawn even when given, so later draws stay the same
     if run.stops is not None:
         stops = list(run.stops)
@@ -715,9 +737,9 @@ def simulate_trace(
 ) -> Path:
     """Simulate one run and write ``out_dir/<trace>.mcap`` atomically; returns its path.
 
-    ``plan_route(world, start_node, goal_node, when) -> arc ids`` plans each leg (default: the
-    shortest path by arc length). Same run spec and planner -> byte-identical file. With
-    ``progress``, one line per trace goes to stderr.
+    ``plan_route(world, start_node, goal_node, when) -> arc ids`` plans each leg
+    (default: default_route, the planner with default costs). Same run spec and planner ->
+    byte-identical file. With ``progress``, one line per trace goes to stderr.
     """
     sim = simulate_run(run, plan_route)
     path = write_trace(sim, out_dir)
