@@ -116,12 +116,19 @@ def test_a_full_disk_is_one_line(small_dataset: DataPaths, small_raw: Path, tmp_
 def test_ctrl_c_stops_a_long_query(small_dataset: DataPaths) -> None:
     con = sql_shell.open_readonly(small_dataset)
     (stmt,) = sql_shell.statements(con, LONG)
-    # Ctrl-C as a terminal sends it, 1 s into the query (the query would run for hours)
-    ctrl_c = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
-    ctrl_c.start()
-    t0 = time.perf_counter()
-    with pytest.raises(QueryFailed, match=r"^interrupted$"):
-        sql_shell.execute(con, stmt)
+    # A shell in a terminal's foreground has Python's SIGINT handler; a test run started in the
+    # background (CI, `make check &`) has SIGINT ignored, where the shell leaves it alone, so
+    # the foreground's handler is put in place for this test.
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        # Ctrl-C as a terminal sends it, 1 s into the query (which would run for minutes)
+        ctrl_c = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+        ctrl_c.start()
+        t0 = time.perf_counter()
+        with pytest.raises(QueryFailed, match=r"^interrupted$"):
+            sql_shell.execute(con, stmt)
+    finally:
+        signal.signal(signal.SIGINT, old)
     assert time.perf_counter() - t0 < 30
     assert con.execute("select 42").fetchone() == (42,)  # the connection goes on
     con.close()
