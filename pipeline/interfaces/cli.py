@@ -81,7 +81,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _raw_files(args: argparse.Namespace) -> list[Path]:
+def _raw_files(args: argparse.Namespace) -> list[Path] | list[str]:
     if args.files:
         files = [Path(f) for f in args.files]
         missing = [f for f in files if not f.exists()]
@@ -90,9 +90,9 @@ def _raw_files(args: argparse.Namespace) -> list[Path]:
         return files
     if not _dp(args).root.is_dir():
         raise UsageError(f"{_dp(args).root}: no such data root (give FILES, or --data)")
-    from pipeline.formats.rosbag import raw_inputs
+    from pipeline.wiring.run import raw_files
 
-    return raw_inputs(_dp(args).raw)
+    return raw_files(_dp(args).raw)
 
 
 def _settings(args: argparse.Namespace) -> object:
@@ -110,7 +110,8 @@ def cmd_process(args: argparse.Namespace) -> int:
     if args.scheduler:
         from pipeline.wiring.cluster import process_traces_on_cluster
 
-        ran = process_traces_on_cluster(_dp(args), _raw_files(args), settings, args.scheduler)
+        files = [Path(f) for f in _raw_files(args)]
+        ran = process_traces_on_cluster(_dp(args), files, settings, args.scheduler)
     else:
         ran = process_traces(_dp(args), _raw_files(args), settings, jobs=args.jobs)
     rejected = sum(m.status == "rejected" for m in ran)
