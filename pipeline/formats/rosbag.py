@@ -999,14 +999,3 @@ def _accepted_goals(rows: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
     for r in sorted((r for r in rows if r[6]), key=lambda r: r[0]):
         first.setdefault(r[5], r)
     return [r for k, r in first.items() if k not in refused]
-
-
-def raw_inputs(raw: Path) -> list[Path]:
-    """The inputs of a raw folder, sorted: its .mcap files and its rosbag2 folders."""
-    if not raw.is_dir():
-        return []
-    return sorted(
-        p
-        for p in raw.iterdir()
-        if (p.suffix == ".mcap" and p.is_file()) or (p / "metadata.yaml").is_file()
-    )

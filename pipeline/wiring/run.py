@@ -358,10 +358,10 @@ def _worker(args: Work) -> Result:
 
 
 def raw_files(raw: Path) -> list[str]:
-    """pipeline.formats.rosbag.raw_inputs (the .mcap files and rosbag2 folders of a raw folder,
-    sorted), as path strings, by os.scandir: an entry's type without a stat per file, the names
-    sorted as strings (siblings sort as their names do), no Path per file (100,000 cost
-    seconds). (Here, not in rosbag.py: that module is in every stage's code fingerprint.)"""
+    """The inputs of a raw folder, sorted: its .mcap files and its rosbag2 folders (a folder
+    holding metadata.yaml), as path strings, by os.scandir: an entry's type without a stat per
+    file, the names sorted as strings (siblings sort as their names do), no Path per file
+    (100,000 cost seconds)."""
     if not raw.is_dir():
         return []
     names = []

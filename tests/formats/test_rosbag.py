@@ -16,9 +16,9 @@ from pipeline.formats.rosbag import (
     load_config,
     parse_config,
     particle_array,
-    raw_inputs,
     read_bag,
 )
+from pipeline.wiring.run import raw_files
 from tests.conftest import shared_mcaps
 from tests.nav2_bags import (
     NAVIGATE_TOPIC,
@@ -63,7 +63,7 @@ def test_a_rosbag2_folder_and_a_bare_mcap_read_the_same(tmp_path: Path) -> None:
     folder = bag.write_rosbag2(tmp_path / "run-folder")
     bare = bag.write_mcap(tmp_path / "run-bare.mcap")
     assert is_bag(folder) and is_bag(bare)
-    assert raw_inputs(tmp_path) == [bare, folder]
+    assert [Path(p) for p in raw_files(tmp_path)] == [bare, folder]
     a, b = (read_bag(p, load_config()) for p in (folder, bare))
     assert a.clouds is not None and b.clouds is not None
     assert a.messages == b.messages == len(bag.msgs)

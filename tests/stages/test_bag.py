@@ -14,7 +14,7 @@ import pytest
 from pipeline.core import tables
 from pipeline.core.errors import TraceError
 from pipeline.core.paths import SHARED_DATA, DataPaths
-from pipeline.formats.rosbag import load_config, raw_inputs, read_bag
+from pipeline.formats.rosbag import load_config, read_bag
 from pipeline.model.datasets import RunSpec
 from pipeline.model.pomdp import FORWARD, STOP, compile_world
 from pipeline.model.poses import states_of
@@ -24,7 +24,7 @@ from pipeline.stages.bag import cloud_beliefs, goal_nodes
 from pipeline.stages.ingest import ingest_trace
 from pipeline.stages.simulate_bag import simulate_bag
 from pipeline.studies.evaluate import evaluate_recovery
-from pipeline.wiring.run import Settings, process_traces
+from pipeline.wiring.run import Settings, process_traces, raw_files
 from tests.nav2_bags import (
     NAVIGATE_TOPIC,
     T0,
@@ -223,7 +223,7 @@ def _processed(tmp_path: Path, runs: list[RunSpec]) -> DataPaths:
     dp = DataPaths(tmp_path / "data")
     for r in runs:
         simulate_bag(r, dp.raw, r.output)
-    ran = process_traces(dp, raw_inputs(dp.raw), Settings(), jobs=1, progress=False)
+    ran = process_traces(dp, raw_files(dp.raw), Settings(), jobs=1, progress=False)
     assert {m.status for m in ran} == {"ok"}, [m.reason for m in ran if m.status != "ok"]
     return dp
 

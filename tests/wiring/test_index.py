@@ -247,9 +247,7 @@ def test_prune_takes_the_listed_files_as_there(indexed: DataPaths) -> None:
     assert all(tables.partition_file(indexed.events, f.stem).exists() for f in kept)
 
 
-def test_the_raw_listing_is_raw_inputs(tmp_path: Path) -> None:
-    from pipeline.formats.rosbag import raw_inputs
-
+def test_the_raw_listing(tmp_path: Path) -> None:
     raw = tmp_path / "raw"
     raw.mkdir()
     for name in ("b.mcap", "..mcap", ".mcap", "a.txt", "c", ".complete"):
@@ -258,8 +256,9 @@ def test_the_raw_listing_is_raw_inputs(tmp_path: Path) -> None:
         (raw / name).mkdir()
         if bag:
             (raw / name / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
-    got = [Path(p) for p in run.raw_files(raw)]
-    assert got == raw_inputs(raw) and run.raw_files(raw)[0] == str(got[0])
+    listed = run.raw_files(raw)
+    got = [Path(p) for p in listed]
+    assert all(isinstance(p, str) for p in listed) and got == sorted(got)
     assert [p.name for p in got] == ["..mcap", "b.mcap", "bag.v2", "dir.mcap"]
     # one stat each gives the ids trace_id gives: a folder's is its name, a file's its stem
     names, ids, sts = run._listing([*got, raw / "gone.v1.mcap", str(got[1])])
