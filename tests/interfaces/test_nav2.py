@@ -31,7 +31,7 @@ from pipeline.interfaces.nav2 import (
 )
 from pipeline.model.costs import CostLookup
 from pipeline.model.planner import arc_time_s
-from pipeline.model.world import parse_world
+from pipeline.model.world import World, parse_world
 from pipeline.stages.train import train_all
 from tests import lobby_events as le
 from tests.foxglove_js import installed, read_with_foxglove
@@ -101,22 +101,16 @@ def test_ids_are_stable_when_the_world_gains_a_node() -> None:
     assert "AAA_new" in grown.nodes and 999 in grown.arcs
     before, after = node_ids(world), node_ids(grown)
     assert {n: after[n] for n in before} == before
-    old = route_graph_geojson(world, {}, 35.0)
-    new = route_graph_geojson(grown, {}, 35.0)
-    old_edges = {
-        (f["properties"]["metadata"]["arc"], f["properties"]["metadata"]["direction"]): f[
-            "properties"
-        ]["id"]
-        for f in old["features"]
-        if "arc" in f["properties"]["metadata"]
-    }
-    new_edges = {
-        (f["properties"]["metadata"]["arc"], f["properties"]["metadata"]["direction"]): f[
-            "properties"
-        ]["id"]
-        for f in new["features"]
-        if "arc" in f["properties"]["metadata"]
-    }
+
+    def edge_ids(w: World) -> dict[tuple[int, str], int]:
+        props = [f["properties"] for f in route_graph_geojson(w, {}, 35.0)["features"]]
+        return {
+            (p["metadata"]["arc"], p["metadata"]["direction"]): p["id"]
+            for p in props
+            if "arc" in p["metadata"]
+        }
+
+    old_edges, new_edges = edge_ids(world), edge_ids(grown)
     assert {k: new_edges[k] for k in old_edges} == old_edges
     assert new_edges[(999, "forward")] == edge_id(999, False)
 
