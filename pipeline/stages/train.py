@@ -46,7 +46,7 @@ import joblib
 import numpy as np
 import polars as pl
 import pyarrow as pa
-from sklearn.model_selection import KFold
+from sklearn.model_selection import GroupKFold, KFold
 from sklearn.tree import DecisionTreeRegressor
 
 from pipeline.core.atomic import write_json
@@ -70,6 +70,7 @@ class CVCurve:
     mean_mse: np.ndarray  # mean over folds of the weighted held-out MSE
     std_mse: np.ndarray  # standard deviation over folds
     folds: int  # folds actually used (0: no CV, a one-leaf tree)
+    by_run: bool = False  # folds hold out whole runs (traces), not single events
 
 
 @dataclass(frozen=True)
@@ -245,21 +246,36 @@ def _candidates(path_alphas: np.ndarray) -> np.ndarray:
 
 
 def _cv_curve(
-    X: np.ndarray, y: np.ndarray, w: np.ndarray, full: DecisionTreeRegressor, seed: int, folds: int
+    X: np.ndarray,
+    y: np.ndarray,
+    w: np.ndarray,
+    full: DecisionTreeRegressor,
+    seed: int,
+    folds: int,
+    groups: np.ndarray | None = None,
 ) -> CVCurve:
+    """CV error of every subtree on the path; with ``groups`` (each event's run) of at least two
+    runs, each fold holds out whole runs: one run's events share its day, hour, speed and
+    obstacles, so a fold that holds out some of them is predicted by the others, and a split
+    that only tells one run from the rest would look like a finding."""
     path = full.cost_complexity_pruning_path(X, y, sample_weight=w)
     alphas = _candidates(np.asarray(path.ccp_alphas))
     leaves = subtree_leaves(full, alphas)
-    k = min(folds, y.size)
+    runs = 0 if groups is None else int(np.unique(groups).size)
+    k = min(folds, runs if runs >= 2 else y.size)
     if k < 2 or alphas.size == 1:
         zeros = np.zeros(alphas.size)
         return CVCurve(alphas, leaves, zeros, zeros, 0)
     errs = []
-    for fit_i, test_i in KFold(n_splits=k, shuffle=True, random_state=seed).split(X):
+    if runs >= 2:
+        splits = GroupKFold(n_splits=k, shuffle=True, random_state=seed).split(X, groups=groups)
+    else:
+        splits = KFold(n_splits=k, shuffle=True, random_state=seed).split(X)
+    for fit_i, test_i in splits:
         fold = _tree(seed).fit(X[fit_i], y[fit_i], sample_weight=w[fit_i])
         errs.append(heldout_mse(fold, alphas, X[test_i], y[test_i], w[test_i]))
     e = np.array(errs)
-    return CVCurve(alphas, leaves, e.mean(axis=0), e.std(axis=0, ddof=1), k)
+    return CVCurve(alphas, leaves, e.mean(axis=0), e.std(axis=0, ddof=1), k, runs >= 2)
 
 
 def chosen_index(curve: CVCurve, one_se: bool) -> int:
@@ -282,14 +298,16 @@ def fit_arc_tree(
     seed: int,
     one_se: bool = False,
     folds: int = 10,
+    groups: np.ndarray | None = None,
 ) -> FittedTree:
-    """Grow, cross-validate and prune one arc's tree. X has the FEATURES columns; y = weight."""
+    """Grow, cross-validate and prune one arc's tree. X has the FEATURES columns; y = weight;
+    ``groups``: each event's run (trace), to cross-validate by runs (_cv_curve)."""
     y = np.asarray(y, dtype=np.float64)
     w = np.asarray(sample_weight, dtype=np.float64)
     cats = category_orders(X, y, w)
     Xm = _matrix(X, cats)
     full = _tree(seed).fit(Xm, y, sample_weight=w)
-    curve = _cv_curve(Xm, y, w, full, seed, folds)
+    curve = _cv_curve(Xm, y, w, full, seed, folds, None if groups is None else np.asarray(groups))
     k = chosen_index(curve, one_se)
     model = _tree(seed, float(curve.alphas[k])).fit(Xm, y, sample_weight=w)
     x32 = Xm.astype(np.float32).astype(np.float64)
@@ -375,6 +393,7 @@ def tree_doc(arc: int, fitted: FittedTree, seed: int, folds: int) -> dict[str, A
         },
         "cv": {
             "folds": fitted.curve.folds,
+            "by": "run" if fitted.curve.by_run else "event",
             "alphas": fitted.curve.alphas.tolist(),
             "leaves": fitted.curve.leaves.tolist(),
             "mean_mse": fitted.curve.mean_mse.tolist(),
@@ -422,6 +441,7 @@ def fit_all(
             seed=seed,
             one_se=one_se,
             folds=folds,
+            groups=g["trace"].to_numpy() if "trace" in g.columns else None,
         )
         for _, g in groups
     )
@@ -485,7 +505,15 @@ def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSett
     X = _without_prior_arc(events.select(FEATURES))
     y = events["weight"].to_numpy().astype(np.float64)
     w = events["sample_weight"].to_numpy().astype(np.float64)
-    tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
+    tree = fit_arc_tree(
+        X,
+        y,
+        w,
+        seed=settings.seed,
+        one_se=settings.one_se,
+        folds=settings.folds,
+        groups=events["trace"].to_numpy(),
+    )
     ratio = y / tree.predict(X)
     sigma2, tau2 = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
     rows = open_end_rows(tree, X, w)
@@ -493,12 +521,19 @@ def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSett
 
 
 Span = tuple[float | None, float | None]  # (lo, hi] along ct_s; None: unbounded
+Days = frozenset[Any]  # day_of_week codes
+Extent = tuple[Span, Days]  # where a node's events are: along ct_s, and their days
 
 
-def _ct_spans(fitted: FittedTree, ct: np.ndarray, on_path: Any) -> tuple[list[Span], np.ndarray]:
-    """Per node, where along ct_s it answers (the root: everywhere; another node: within its
-    region, except beyond its events on a side no split on its path bounds), and its parent."""
+def node_extents(fitted: FittedTree, X: pl.DataFrame) -> tuple[list[Extent], np.ndarray, Any]:
+    """Per node of a tree trained on X: where it answers (the root: everywhere; another node:
+    its events' days, and along ct_s as far as its events reach on a side no split on its path
+    bounds), its parent, and the events' decision paths (CSC, events x nodes)."""
     t = fitted.model.tree_
+    Xm = fitted.encode(X)
+    ct = Xm[:, FEATURES.index("ct_s")].astype(np.float32).astype(np.float64)
+    day = X["day_of_week"].to_numpy()
+    on_path = fitted.model.decision_path(Xm).tocsc()
     f_ct = FEATURES.index("ct_s")
     parent = np.full(t.node_count, -1)
     bounded = [(False, False)] * t.node_count  # does a split on the path bound (lo, hi)?
@@ -510,13 +545,15 @@ def _ct_spans(fitted: FittedTree, ct: np.ndarray, on_path: Any) -> tuple[list[Sp
         lo, hi = bounded[node]
         split = t.feature[node] == f_ct
         bounded[left], bounded[right] = (lo, hi or split), (lo or split, hi)
-    spans: list[Span] = [(None, None)]
+    extents: list[Extent] = [((None, None), frozenset(fitted.categories["day_of_week"]))]
     for node in range(1, t.node_count):
-        x = ct[on_path[:, node].nonzero()[0]]
+        idx = on_path[:, node].nonzero()[0]
+        x = ct[idx]
         lo, hi = bounded[node]
         below = float(np.nextafter(np.float32(x.min()), np.float32(-np.inf)))
-        spans.append((None if lo else below, None if hi else float(x.max())))
-    return spans, parent
+        span = (None if lo else below, None if hi else float(x.max()))
+        extents.append((span, frozenset(day[idx].tolist())))
+    return extents, parent, on_path
 
 
 def _cut(a: Span, b: Span) -> Span | None:
@@ -535,39 +572,75 @@ def _outside(a: Span, b: Span) -> list[Span]:
     return [s for s in out if s[0] is None or s[1] is None or s[0] < s[1]]
 
 
-def open_end_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict[str, Any]]:
-    """Leaf rows of a group tree (trained on X, w) whose leaves answer along the time of day
-    only as far as their events reach where no split bounds them; beyond, the deepest ancestor
-    whose events reach that time answers (the root: every time).
+def extent_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict[str, Any]]:
+    """Leaf rows of a tree (trained on X, w) whose leaves answer only where their events are
+    (``node_extents``); elsewhere in a leaf's region the deepest ancestor whose events are there
+    answers (the root: everywhere). Each row names the node that answers it (``node``).
 
     A leaf that no split on ct_s bounds below (or above) claims every earlier (later) hour of the
-    day, though its events may all lie near its other edge: a few events at a lunch crowd's edge,
-    split off by their day, would price every morning of those days as the crowd. A side that a
-    split bounds is left as it is: the split was chosen on events of both sides.
+    day, though its events may all lie near its other edge; a leaf holds days of the week it has
+    no event of when the category order puts them between its days, or when it never split on
+    the day at all: a few events at a lunch crowd's edge, split off by their day, would price
+    every morning of those days as the crowd, and a weekday crowd would be lent to Saturday. A
+    side that a split on ct_s bounds is left as it is: the split was chosen on events of both
+    sides.
     """
     t = fitted.model.tree_
-    Xm = fitted.encode(X)
-    ct = Xm[:, FEATURES.index("ct_s")].astype(np.float32).astype(np.float64)
-    on_path = fitted.model.decision_path(Xm).tocsc()
-    spans, parent = _ct_spans(fitted, ct, on_path)
+    extents, parent, on_path = node_extents(fitted, X)
+    every = extents[0][1]
     rows: list[dict[str, Any]] = []
     for leaf in leaf_rows(-1, fitted):
-        node = int(leaf["leaf"])
-        left: list[Span] = [(leaf["ct_s_lo"], leaf["ct_s_hi"])]
+        node, days0 = int(leaf["leaf"]), leaf["day_of_week"]
+        left: list[Extent] = [
+            ((leaf["ct_s_lo"], leaf["ct_s_hi"]), every if days0 is None else frozenset(days0))
+        ]
         while left:
+            span_n, days_n = extents[node]
+            if node == 0:  # the root answers whatever is left, on any day
+                days_n = frozenset().union(*(d for _, d in left))
             idx = on_path[:, node].nonzero()[0]
             sw, w2 = float(w[idx].sum()), float((w[idx] ** 2).sum())
             std = float(np.sqrt(max(float(t.impurity[node]), 0.0)))
-            for part in (c for a in left if (c := _cut(a, spans[node])) is not None):
-                row = {**leaf, "ct_s_lo": part[0], "ct_s_hi": part[1], "leaf": len(rows)}
-                if node != int(leaf["leaf"]):  # no event of the group in this part
-                    row |= {"weight": float(t.value[node, 0, 0]), "events": 0, "deviance": 0.0}
-                    row |= {"std": std, "se": std / float(np.sqrt(sw**2 / w2))}
-                row["rule"] = _rule(row)
-                rows.append(row)
-            left = [o for a in left for o in _outside(a, spans[node])]
+            rest: list[Extent] = []
+            for span, days in left:
+                part, on = _cut(span, span_n), days & days_n
+                if part is not None and on:
+                    row = {**leaf, "ct_s_lo": part[0], "ct_s_hi": part[1], "leaf": len(rows)}
+                    row["day_of_week"] = None if days0 is None and on == every else sorted(on)
+                    if node != int(leaf["leaf"]):  # no event of the tree in this part
+                        row |= {"weight": float(t.value[node, 0, 0]), "events": 0}
+                        row |= {"deviance": 0.0, "std": std, "se": std / float(np.sqrt(sw**2 / w2))}
+                    row["rule"], row["node"] = _rule(row), node
+                    rows.append(row)
+                rest += [(o, days) for o in _outside(span, span_n)]
+                if part is not None and days - days_n:
+                    rest.append((part, days - days_n))
+            left = rest
             node = int(parent[node])
     return rows
+
+
+def open_end_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict[str, Any]]:
+    """A group tree's leaf rows, each leaf answering only where its events are (extent_rows)."""
+    return [{k: v for k, v in r.items() if k != "node"} for r in extent_rows(fitted, X, w)]
+
+
+def _own_cells(
+    arc: int, X: pl.DataFrame, w: np.ndarray, tree: FittedTree | None
+) -> tuple[dict[int, dict[str, Any]], dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """The arc's own rows (its tree's leaves answering where their events are, extent_rows; one
+    row without a tree), and per row: which events lie in it, and which the node that answers
+    it holds (its factor is theirs)."""
+    if tree is None:
+        anywhere = dict.fromkeys([f"{f}_{e}" for f in NUMERIC for e in ("lo", "hi")])
+        one = {**anywhere, **dict.fromkeys(CATEGORICAL), "rule": "true", "std": None}
+        every = np.ones(X.height, dtype=bool)
+        return {0: one}, {0: every}, {0: every}
+    rows = dict(enumerate(extent_rows(tree, X, w)))
+    on_path = tree.model.decision_path(tree.encode(X)).tocsc()
+    inside = {i: in_row(r, X) for i, r in rows.items()}
+    held = {i: on_path[:, r["node"]].toarray().ravel() > 0 for i, r in rows.items()}
+    return rows, inside, held
 
 
 def _rule(row: dict[str, Any]) -> str:
@@ -628,7 +701,9 @@ def pooled_rows(
 ) -> list[dict[str, Any]]:
     """Leaf rows of an arc shrunk toward its group: one per (own leaf, group leaf) cell.
 
-    In the cell of own leaf l and group leaf j the weight is (n w + k p) / (n + k): n, w = the
+    The own rows are the arc's tree's leaves, each answering only where its events are
+    (extent_rows; elsewhere an ancestor answers, and the arc's factor there is the ancestor's).
+    In the cell of own row l and group leaf j the weight is (n w + k p) / (n + k): n, w = the
     sample weight and mean of the arc's events in the cell, k = the group's prior strength, p =
     the group leaf's weight times the arc's factor in l (its mean ratio to the group tree there,
     shrunk toward 1 with the same k). An arc without a tree of its own is one leaf l.
@@ -644,22 +719,16 @@ def pooled_rows(
         hit = in_row(gr, _without_prior_arc(X))
         g_idx[hit], g_val[hit] = j, gr["weight"]
     ratio = y / g_val
-    if tree is not None:
-        l_idx = tree.model.apply(tree.encode(X))
-        l_rows = {int(r["leaf"]): r for r in leaf_rows(arc, tree)}
-    else:
-        l_idx = np.zeros(own.height, dtype=np.int64)
-        anywhere = dict.fromkeys([f"{f}_{e}" for f in NUMERIC for e in ("lo", "hi")])
-        l_rows = {0: {**anywhere, **dict.fromkeys(CATEGORICAL), "rule": "true", "std": None}}
+    l_rows, in_ls, at_ls = _own_cells(arc, X, w, tree)
     # queries are clamped to the group's range, which holds the arc's own: a crowd the group saw
     # at hours the arc was never traversed is still lent to it
     ranges = g_tree.ranges
     k, width = prior.strength, len(g_rows)
     rows: list[dict[str, Any]] = []
     for node, lr in sorted(l_rows.items()):
-        in_l = l_idx == node
-        n_l = float(w[in_l].sum())
-        factor = (float((ratio * w)[in_l].sum()) + k) / (n_l + k)
+        in_l, at_l = in_ls[node], at_ls[node]
+        n_l = float(w[at_l].sum())
+        factor = (float((ratio * w)[at_l].sum()) + k) / (n_l + k)
         var_f = prior.within_var / (n_l + k)
         for j, gr in sorted(g_rows.items()):
             cond = _intersect(lr, gr)
