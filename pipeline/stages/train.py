@@ -4,7 +4,9 @@ Each arc's tree is grown by reduction in squared error until nodes are small (S-
 defaults, as in the paper: no split of a node under 10 events, no child under 5) or pure, then
 pruned by K-fold cross-validation over its cost-complexity path: the subtree with the lowest mean
 CV error, or with the one-standard-error rule the smallest subtree within one standard error of
-it. Sample weight = support (times an optional age weight, see ``sql/training_set.sql``).
+it. The folds hold out whole runs (traces), since one run's events share its situation and its
+obstacles (single events when they all come from one run). Sample weight = support (times an
+optional age weight, see ``sql/training_set.sql``).
 
 Categorical features (day_of_week, prior_arc, goal) are coded by the rank of their weighted mean
 weight on the arc's data, and the trees split the codes as ordinal. For squared error, ordering a
@@ -29,9 +31,10 @@ k = within-arc / between-arc variance of the ratios (empirical Bayes on the grou
 its data are dense and borrows the group's pattern (a lunch crowd it saw too rarely) where they
 are not; an arc without a tree of its own (fewer than ``min_events`` events) is one own leaf, and
 one never traversed gets the group tree itself, with the between-arc spread as uncertainty.
-Along the time of day a group leaf answers only as far as its events reach on a side that no
-split on its path bounds; beyond, the deepest ancestor whose events reach that time answers
-(``open_end_rows``), and queries are clamped to the group's range.
+A leaf, of a group's tree or an arc's own, answers only where its events are: on the days of the
+week it has events of and, on a side of the time of day that no split on its path bounds, as far
+as its events reach; elsewhere the deepest ancestor whose events are there answers
+(``extent_rows``), and queries are clamped to the group's range.
 ``--prior flat`` is the paper's: trees alone, other arcs weigh 1.0.
 """
 

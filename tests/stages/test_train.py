@@ -14,6 +14,7 @@ import pytest
 from pipeline.core import tables
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
+from pipeline.model import costs
 from pipeline.model.costs import FEATURES, CostLookup, Situation, TrainingSettings
 from pipeline.stages import train
 from tests import lobby_events as le
@@ -315,3 +316,96 @@ def test_a_leaf_bounded_by_splits_is_not_cut(pooled: DataPaths) -> None:
         if r["ct_s_lo"] is not None and r["ct_s_hi"] is not None:
             assert (r["ct_s_lo"], r["ct_s_hi"], r["weight"]) in cut
     assert any(r["ct_s_lo"] is not None and r["ct_s_hi"] is not None for r in leaves)
+
+
+# ------------------------------------------------------------------------- runs, and days a leaf never saw
+def _write_runs(root: Path, rows: list[dict[str, object]]) -> DataPaths:
+    """Events (each with its run in ``trace``) as one staging partition per run, compacted."""
+    dp = DataPaths(root)
+    names = tables.schema("events").names
+    df = pl.DataFrame(rows).sort("entry_ns")
+    for (trace,), part in df.group_by("trace", maintain_order=True):
+        part = part.with_columns(event=pl.int_range(part.height, dtype=pl.Int32))
+        tables.write_partition("events", dp.events, str(trace), part.select(names))
+    compact.compact(dp)
+    return dp
+
+
+def test_folds_by_run_do_not_keep_a_leaf_for_one_odd_run(tmp_path: Path) -> None:
+    """30 runs of arc 2 (6 traversals each within 12 minutes), one of them slowed x4 (an
+    obstacle that one time): folds of single events keep a leaf for that run's situation (its
+    other events predict it), folds of whole runs see that it predicts no other run."""
+    w = le.world()
+    kept = {"event": 0, "run": 0}
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        rows = []
+        for run in range(30):
+            day, ct = int(rng.integers(le.DAYS)), int(rng.integers(8 * 3600, 17 * 3600))
+            for i in range(6):
+                when = le.START + timedelta(days=day, seconds=ct + 120 * i)
+                weight = (4.0 if run == 0 else 1.0) * float(rng.lognormal(0.0, 0.1))
+                row = le._row(w, 2, weight, when, rng, [-1], "traversal")
+                rows.append({**row, "trace": f"r{run:02d}"})
+        dp = _write_runs(tmp_path / f"s{seed}", rows)
+        ev = db.query(dp, "training_set", min_events=1, half_life_days=None)
+        X, y, sw = ev.select(FEATURES), ev["weight"].to_numpy(), ev["sample_weight"].to_numpy()
+        odd = (ev["trace"] == "r00").to_numpy()
+        by_event = train.fit_arc_tree(X, y, sw, seed=0)
+        (by_run,) = train.fit_all(ev, one_se=False, seed=0, folds=10).values()
+        assert not by_event.curve.by_run and by_run.curve.by_run and by_run.curve.folds == 10
+        kept["event"] += int(by_event.predict(X)[odd].max() > 2.0)
+        kept["run"] += int(by_run.predict(X)[odd].max() > 2.0)
+    assert kept["event"] == 4 and kept["run"] <= 1
+
+
+@pytest.fixture(scope="module")
+def no_weekend_lunch(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """60 runs through the lobby over two weeks (the crowd x4 at weekday lunch); weekend runs
+    only in the mornings and afternoons. Arc 19 is in every sixth run (too few for a tree)."""
+    rng = np.random.default_rng(7)
+    w = le.world()
+    rows = []
+    for run in range(60):
+        day, ct = int(rng.integers(14)), int(rng.integers(8 * 3600, 17 * 3600))
+        weekend = (le.START + timedelta(days=day)).weekday() >= 5
+        if weekend and le.LUNCH[0] - 1800 <= ct < le.LUNCH[1] + 1800:
+            ct -= 4 * 3600
+        for i, arc in enumerate((12, 13, 14, 15, 17, 21) + ((19,) if run % 6 == 0 else ())):
+            when = le.START + timedelta(days=day, seconds=ct + 60 * i)
+            weight = le.true_weight(w.arcs[arc].type, when) * float(rng.lognormal(0.0, 0.05))
+            rows.append({**le._row(w, arc, weight, when, rng, [-1], "traversal"), "trace": str(run)})
+    dp = _write_runs(tmp_path_factory.mktemp("no_weekend_lunch"), rows)
+    train.train_all(dp, min_events=25, seed=0, world=w)
+    return dp
+
+
+def test_a_day_the_leaf_never_saw_answers_from_the_ancestor_that_did(
+    no_weekend_lunch: DataPaths,
+) -> None:
+    events = db.query(no_weekend_lunch, "training_set", min_events=1, half_life_days=None)
+    trained = train.fit_lookup(events, le.world(), TrainingSettings(min_events=25, seed=0))
+    prior = trained.priors[19]
+    t = prior.tree.model.tree_
+    assert prior.key == "lobby/lobby" and FEATURES.index("day_of_week") not in t.feature.tolist()
+    lobby = events.filter(pl.col("arc").is_in([12, 13, 14, 15, 17, 19, 21]))
+    X = lobby.select(FEATURES).with_columns(prior_arc=pl.lit(-1, dtype=pl.Int16))
+    noon = X.filter(pl.col("ct_s").is_between(*le.LUNCH))
+    assert set(noon["day_of_week"].to_list()) <= {1, 2, 3, 4, 5}  # no weekend event at lunch
+    weekend = [r for r in prior.rows if r["day_of_week"] == [0, 6]]
+    assert weekend and all(r["events"] == 0 for r in weekend)
+    ancestors = {float(v) for v in t.value[:, 0, 0]} - {float(r["weight"]) for r in weekend}
+    assert all(r["weight"] < 0.7 * 3.9 for r in weekend) and ancestors
+    hits = np.sum([train.in_row(r, X) for r in prior.rows], axis=0)
+    assert (hits == 1).all()  # the rows still partition the situations
+    # arc 12's own tree: its lunch leaf answers Mon-Fri, an ancestor the weekend
+    own = events.filter(pl.col("arc") == 12)
+    rows = train.extent_rows(trained.trees[12], own.select(FEATURES), own["sample_weight"])
+    sat = pl.DataFrame([costs.situation_row(Situation(SAT_NOON, 35.0, -1, "O4"))])
+    (at_sat,) = [r for r in rows if train.in_row(r, sat)[0]]
+    assert at_sat["node"] != at_sat["leaf"] and at_sat["events"] == 0
+    lookup = CostLookup.load(no_weekend_lunch.costs)
+    sat_w = lookup.weights(Situation(SAT_NOON, 35.0, -1, "O4"), [12, 19]).weights
+    wed_w = lookup.weights(Situation(WED_NOON, 35.0, -1, "O4"), [12, 19]).weights
+    for arc in (12, 19):
+        assert wed_w[arc] > 3.5 and sat_w[arc] < 0.7 * wed_w[arc]
