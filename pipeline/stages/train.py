@@ -4,9 +4,7 @@ Each arc's tree is grown by reduction in squared error until nodes are small (S-
 defaults, as in the paper: no split of a node under 10 events, no child under 5) or pure, then
 pruned by K-fold cross-validation over its cost-complexity path: the subtree with the lowest mean
 CV error, or with the one-standard-error rule the smallest subtree within one standard error of
-it. The folds hold out whole runs (traces), since one run's events share its situation and its
-obstacles (single events when they all come from one run). Sample weight = support (times an
-optional age weight, see ``sql/training_set.sql``).
+it. Sample weight = support (times an optional age weight, see ``sql/training_set.sql``).
 
 Categorical features (day_of_week, prior_arc, goal) are coded by the rank of their weighted mean
 weight on the arc's data, and the trees split the codes as ordinal. For squared error, ordering a
@@ -31,10 +29,11 @@ k = within-arc / between-arc variance of the ratios (empirical Bayes on the grou
 its data are dense and borrows the group's pattern (a lunch crowd it saw too rarely) where they
 are not; an arc without a tree of its own (fewer than ``min_events`` events) is one own leaf, and
 one never traversed gets the group tree itself, with the between-arc spread as uncertainty.
-A leaf, of a group's tree or an arc's own, answers only where its events are: on the days of the
-week it has events of and, on a side of the time of day that no split on its path bounds, as far
-as its events reach; elsewhere the deepest ancestor whose events are there answers
-(``extent_rows``), and queries are clamped to the group's range.
+A node, of a group's tree or an arc's own, answers only where its events are: not at all if they
+all come from one run (one situation, however many events), else on the days of the week it has
+events of and, on a side of the time of day that no split on its path bounds, as far as its
+events reach; elsewhere the deepest ancestor whose events are there answers (``extent_rows``),
+and queries are clamped to the group's range.
 ``--prior flat`` is the paper's: trees alone, other arcs weigh 1.0.
 """
 
@@ -49,7 +48,7 @@ import joblib
 import numpy as np
 import polars as pl
 import pyarrow as pa
-from sklearn.model_selection import GroupKFold, KFold
+from sklearn.model_selection import KFold
 from sklearn.tree import DecisionTreeRegressor
 
 from pipeline.core.atomic import write_json
@@ -73,7 +72,6 @@ class CVCurve:
     mean_mse: np.ndarray  # mean over folds of the weighted held-out MSE
     std_mse: np.ndarray  # standard deviation over folds
     folds: int  # folds actually used (0: no CV, a one-leaf tree)
-    by_run: bool = False  # folds hold out whole runs (traces), not single events
 
 
 @dataclass(frozen=True)
@@ -255,30 +253,20 @@ def _cv_curve(
     full: DecisionTreeRegressor,
     seed: int,
     folds: int,
-    groups: np.ndarray | None = None,
 ) -> CVCurve:
-    """CV error of every subtree on the path; with ``groups`` (each event's run) of at least two
-    runs, each fold holds out whole runs: one run's events share its day, hour, speed and
-    obstacles, so a fold that holds out some of them is predicted by the others, and a split
-    that only tells one run from the rest would look like a finding."""
     path = full.cost_complexity_pruning_path(X, y, sample_weight=w)
     alphas = _candidates(np.asarray(path.ccp_alphas))
     leaves = subtree_leaves(full, alphas)
-    runs = 0 if groups is None else int(np.unique(groups).size)
-    k = min(folds, runs if runs >= 2 else y.size)
+    k = min(folds, y.size)
     if k < 2 or alphas.size == 1:
         zeros = np.zeros(alphas.size)
         return CVCurve(alphas, leaves, zeros, zeros, 0)
     errs = []
-    if runs >= 2:
-        splits = GroupKFold(n_splits=k, shuffle=True, random_state=seed).split(X, groups=groups)
-    else:
-        splits = KFold(n_splits=k, shuffle=True, random_state=seed).split(X)
-    for fit_i, test_i in splits:
+    for fit_i, test_i in KFold(n_splits=k, shuffle=True, random_state=seed).split(X):
         fold = _tree(seed).fit(X[fit_i], y[fit_i], sample_weight=w[fit_i])
         errs.append(heldout_mse(fold, alphas, X[test_i], y[test_i], w[test_i]))
     e = np.array(errs)
-    return CVCurve(alphas, leaves, e.mean(axis=0), e.std(axis=0, ddof=1), k, runs >= 2)
+    return CVCurve(alphas, leaves, e.mean(axis=0), e.std(axis=0, ddof=1), k)
 
 
 def chosen_index(curve: CVCurve, one_se: bool) -> int:
@@ -301,16 +289,14 @@ def fit_arc_tree(
     seed: int,
     one_se: bool = False,
     folds: int = 10,
-    groups: np.ndarray | None = None,
 ) -> FittedTree:
-    """Grow, cross-validate and prune one arc's tree. X has the FEATURES columns; y = weight;
-    ``groups``: each event's run (trace), to cross-validate by runs (_cv_curve)."""
+    """Grow, cross-validate and prune one arc's tree. X has the FEATURES columns; y = weight."""
     y = np.asarray(y, dtype=np.float64)
     w = np.asarray(sample_weight, dtype=np.float64)
     cats = category_orders(X, y, w)
     Xm = _matrix(X, cats)
     full = _tree(seed).fit(Xm, y, sample_weight=w)
-    curve = _cv_curve(Xm, y, w, full, seed, folds, None if groups is None else np.asarray(groups))
+    curve = _cv_curve(Xm, y, w, full, seed, folds)
     k = chosen_index(curve, one_se)
     model = _tree(seed, float(curve.alphas[k])).fit(Xm, y, sample_weight=w)
     x32 = Xm.astype(np.float32).astype(np.float64)
@@ -396,7 +382,6 @@ def tree_doc(arc: int, fitted: FittedTree, seed: int, folds: int) -> dict[str, A
         },
         "cv": {
             "folds": fitted.curve.folds,
-            "by": "run" if fitted.curve.by_run else "event",
             "alphas": fitted.curve.alphas.tolist(),
             "leaves": fitted.curve.leaves.tolist(),
             "mean_mse": fitted.curve.mean_mse.tolist(),
@@ -444,7 +429,6 @@ def fit_all(
             seed=seed,
             one_se=one_se,
             folds=folds,
-            groups=g["trace"].to_numpy() if "trace" in g.columns else None,
         )
         for _, g in groups
     )
@@ -508,18 +492,10 @@ def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSett
     X = _without_prior_arc(events.select(FEATURES))
     y = events["weight"].to_numpy().astype(np.float64)
     w = events["sample_weight"].to_numpy().astype(np.float64)
-    tree = fit_arc_tree(
-        X,
-        y,
-        w,
-        seed=settings.seed,
-        one_se=settings.one_se,
-        folds=settings.folds,
-        groups=events["trace"].to_numpy(),
-    )
+    tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
     ratio = y / tree.predict(X)
     sigma2, tau2 = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
-    rows = open_end_rows(tree, X, w)
+    rows = open_end_rows(tree, X, w, events["trace"].to_numpy())
     return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, rows)
 
 
@@ -528,10 +504,13 @@ Days = frozenset[Any]  # day_of_week codes
 Extent = tuple[Span, Days]  # where a node's events are: along ct_s, and their days
 
 
-def node_extents(fitted: FittedTree, X: pl.DataFrame) -> tuple[list[Extent], np.ndarray, Any]:
-    """Per node of a tree trained on X: where it answers (the root: everywhere; another node:
-    its events' days, and along ct_s as far as its events reach on a side no split on its path
-    bounds), its parent, and the events' decision paths (CSC, events x nodes)."""
+def node_extents(
+    fitted: FittedTree, X: pl.DataFrame, runs: np.ndarray
+) -> tuple[list[Extent | None], np.ndarray, Any]:
+    """Per node of a tree trained on X (events of ``runs``): where it answers (the root:
+    everywhere; a node whose events all come from one run: nowhere; another node: its events'
+    days, and along ct_s as far as its events reach on a side no split on its path bounds), its
+    parent, and the events' decision paths (CSC, events x nodes)."""
     t = fitted.model.tree_
     Xm = fitted.encode(X)
     ct = Xm[:, FEATURES.index("ct_s")].astype(np.float32).astype(np.float64)
@@ -548,9 +527,12 @@ def node_extents(fitted: FittedTree, X: pl.DataFrame) -> tuple[list[Extent], np.
         lo, hi = bounded[node]
         split = t.feature[node] == f_ct
         bounded[left], bounded[right] = (lo, hi or split), (lo or split, hi)
-    extents: list[Extent] = [((None, None), frozenset(fitted.categories["day_of_week"]))]
+    extents: list[Extent | None] = [((None, None), frozenset(fitted.categories["day_of_week"]))]
     for node in range(1, t.node_count):
         idx = on_path[:, node].nonzero()[0]
+        if np.unique(runs[idx]).size < 2:  # one run is one situation, however many events
+            extents.append(None)
+            continue
         x = ct[idx]
         lo, hi = bounded[node]
         below = float(np.nextafter(np.float32(x.min()), np.float32(-np.inf)))
@@ -575,10 +557,13 @@ def _outside(a: Span, b: Span) -> list[Span]:
     return [s for s in out if s[0] is None or s[1] is None or s[0] < s[1]]
 
 
-def extent_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict[str, Any]]:
-    """Leaf rows of a tree (trained on X, w) whose leaves answer only where their events are
-    (``node_extents``); elsewhere in a leaf's region the deepest ancestor whose events are there
-    answers (the root: everywhere). Each row names the node that answers it (``node``).
+def extent_rows(
+    fitted: FittedTree, X: pl.DataFrame, w: np.ndarray, runs: np.ndarray
+) -> list[dict[str, Any]]:
+    """Leaf rows of a tree (trained on X, w; each event's run in ``runs``) whose leaves answer
+    only where their events are (``node_extents``); elsewhere in a leaf's region the deepest
+    ancestor whose events are there answers (the root: everywhere). Each row names the node
+    that answers it (``node``) and whether that is its leaf (``by_leaf``).
 
     A leaf that no split on ct_s bounds below (or above) claims every earlier (later) hour of the
     day, though its events may all lie near its other edge; a leaf holds days of the week it has
@@ -589,8 +574,10 @@ def extent_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict
     sides.
     """
     t = fitted.model.tree_
-    extents, parent, on_path = node_extents(fitted, X)
-    every = extents[0][1]
+    extents, parent, on_path = node_extents(fitted, X, runs)
+    root = extents[0]
+    assert root is not None
+    every = root[1]
     rows: list[dict[str, Any]] = []
     for leaf in leaf_rows(-1, fitted):
         node, days0 = int(leaf["leaf"]), leaf["day_of_week"]
@@ -598,7 +585,11 @@ def extent_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict
             ((leaf["ct_s_lo"], leaf["ct_s_hi"]), every if days0 is None else frozenset(days0))
         ]
         while left:
-            span_n, days_n = extents[node]
+            here = extents[node]
+            if here is None:  # one run's events: the parent answers all of the node's region
+                node = int(parent[node])
+                continue
+            span_n, days_n = here
             if node == 0:  # the root answers whatever is left, on any day
                 days_n = frozenset().union(*(d for _, d in left))
             idx = on_path[:, node].nonzero()[0]
@@ -614,6 +605,7 @@ def extent_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict
                         row |= {"weight": float(t.value[node, 0, 0]), "events": 0}
                         row |= {"deviance": 0.0, "std": std, "se": std / float(np.sqrt(sw**2 / w2))}
                     row["rule"], row["node"] = _rule(row), node
+                    row["by_leaf"] = node == int(leaf["leaf"])
                     rows.append(row)
                 rest += [(o, days) for o in _outside(span, span_n)]
                 if part is not None and days - days_n:
@@ -623,25 +615,30 @@ def extent_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict
     return rows
 
 
-def open_end_rows(fitted: FittedTree, X: pl.DataFrame, w: np.ndarray) -> list[dict[str, Any]]:
+def open_end_rows(
+    fitted: FittedTree, X: pl.DataFrame, w: np.ndarray, runs: np.ndarray
+) -> list[dict[str, Any]]:
     """A group tree's leaf rows, each leaf answering only where its events are (extent_rows)."""
-    return [{k: v for k, v in r.items() if k != "node"} for r in extent_rows(fitted, X, w)]
+    rows = extent_rows(fitted, X, w, runs)
+    return [{k: v for k, v in r.items() if k not in ("node", "by_leaf")} for r in rows]
 
 
 def _own_cells(
-    arc: int, X: pl.DataFrame, w: np.ndarray, tree: FittedTree | None
+    X: pl.DataFrame, w: np.ndarray, runs: np.ndarray, tree: FittedTree | None
 ) -> tuple[dict[int, dict[str, Any]], dict[int, np.ndarray], dict[int, np.ndarray]]:
     """The arc's own rows (its tree's leaves answering where their events are, extent_rows; one
-    row without a tree), and per row: which events lie in it, and which the node that answers
-    it holds (its factor is theirs)."""
+    row without a tree), and per row: the events that are its cells' own (none where an
+    ancestor answers: the part holds none, or only one run's), and those of the node that
+    answers it (the arc's factor there is theirs)."""
     if tree is None:
         anywhere = dict.fromkeys([f"{f}_{e}" for f in NUMERIC for e in ("lo", "hi")])
         one = {**anywhere, **dict.fromkeys(CATEGORICAL), "rule": "true", "std": None}
         every = np.ones(X.height, dtype=bool)
         return {0: one}, {0: every}, {0: every}
-    rows = dict(enumerate(extent_rows(tree, X, w)))
+    rows = dict(enumerate(extent_rows(tree, X, w, runs)))
     on_path = tree.model.decision_path(tree.encode(X)).tocsc()
-    inside = {i: in_row(r, X) for i, r in rows.items()}
+    nowhere = np.zeros(X.height, dtype=bool)  # an ancestor's part: no cell events of its own
+    inside = {i: in_row(r, X) if r["by_leaf"] else nowhere for i, r in rows.items()}
     held = {i: on_path[:, r["node"]].toarray().ravel() > 0 for i, r in rows.items()}
     return rows, inside, held
 
@@ -722,7 +719,7 @@ def pooled_rows(
         hit = in_row(gr, _without_prior_arc(X))
         g_idx[hit], g_val[hit] = j, gr["weight"]
     ratio = y / g_val
-    l_rows, in_ls, at_ls = _own_cells(arc, X, w, tree)
+    l_rows, in_ls, at_ls = _own_cells(X, w, own["trace"].to_numpy(), tree)
     # queries are clamped to the group's range, which holds the arc's own: a crowd the group saw
     # at hours the arc was never traversed is still lent to it
     ranges = g_tree.ranges

@@ -262,15 +262,9 @@ def lunch_edge(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
                 ct = ct if day in (5, 12) or not le.LUNCH[0] <= ct < le.LUNCH[1] else ct - 4 * 3600
             when = le.START + timedelta(days=day, seconds=ct)
             weight = le.true_weight(w.arcs[arc].type, when) * float(rng.lognormal(0.0, 0.05))
-            rows.append(le._row(w, arc, weight, when, rng, [-1], "traversal"))
-    df = (
-        pl.DataFrame(rows)
-        .sort("entry_ns")
-        .with_columns(event=pl.int_range(len(rows), dtype=pl.Int32))
-    )
-    dp = DataPaths(tmp_path_factory.mktemp("lunch_edge"))
-    tables.write_partition("events", dp.events, "t00", df.select(tables.schema("events").names))
-    compact.compact(dp)
+            row = le._row(w, arc, weight, when, rng, [-1], "traversal")
+            rows.append({**row, "trace": f"day{day:02d}"})  # a run a day
+    dp = _write_runs(tmp_path_factory.mktemp("lunch_edge"), rows)
     train.train_all(dp, min_events=25, seed=0, world=w)
     return dp
 
@@ -318,7 +312,7 @@ def test_a_leaf_bounded_by_splits_is_not_cut(pooled: DataPaths) -> None:
     assert any(r["ct_s_lo"] is not None and r["ct_s_hi"] is not None for r in leaves)
 
 
-# ------------------------------------------------------------------------- runs, and days a leaf never saw
+# ------------------------------------------------------------------------- one run; days a leaf never saw
 def _write_runs(root: Path, rows: list[dict[str, object]]) -> DataPaths:
     """Events (each with its run in ``trace``) as one staging partition per run, compacted."""
     dp = DataPaths(root)
@@ -331,32 +325,48 @@ def _write_runs(root: Path, rows: list[dict[str, object]]) -> DataPaths:
     return dp
 
 
-def test_folds_by_run_do_not_keep_a_leaf_for_one_odd_run(tmp_path: Path) -> None:
-    """30 runs of arc 2 (6 traversals each within 12 minutes), one of them slowed x4 (an
-    obstacle that one time): folds of single events keep a leaf for that run's situation (its
-    other events predict it), folds of whole runs see that it predicts no other run."""
+@pytest.fixture(scope="module")
+def one_odd_run(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """30 runs along corridor A (arcs 2 and 3, 6 traversals of each within 12 minutes); in run
+    r00 arc 2 is slowed x4 (an obstacle that one time)."""
+    rng = np.random.default_rng(0)
     w = le.world()
-    kept = {"event": 0, "run": 0}
-    for seed in range(4):
-        rng = np.random.default_rng(seed)
-        rows = []
-        for run in range(30):
-            day, ct = int(rng.integers(le.DAYS)), int(rng.integers(8 * 3600, 17 * 3600))
-            for i in range(6):
-                when = le.START + timedelta(days=day, seconds=ct + 120 * i)
-                weight = (4.0 if run == 0 else 1.0) * float(rng.lognormal(0.0, 0.1))
-                row = le._row(w, 2, weight, when, rng, [-1], "traversal")
-                rows.append({**row, "trace": f"r{run:02d}"})
-        dp = _write_runs(tmp_path / f"s{seed}", rows)
-        ev = db.query(dp, "training_set", min_events=1, half_life_days=None)
-        X, y, sw = ev.select(FEATURES), ev["weight"].to_numpy(), ev["sample_weight"].to_numpy()
-        odd = (ev["trace"] == "r00").to_numpy()
-        by_event = train.fit_arc_tree(X, y, sw, seed=0)
-        (by_run,) = train.fit_all(ev, one_se=False, seed=0, folds=10).values()
-        assert not by_event.curve.by_run and by_run.curve.by_run and by_run.curve.folds == 10
-        kept["event"] += int(by_event.predict(X)[odd].max() > 2.0)
-        kept["run"] += int(by_run.predict(X)[odd].max() > 2.0)
-    assert kept["event"] == 4 and kept["run"] <= 1
+    rows = []
+    for run in range(30):
+        day, ct = int(rng.integers(le.DAYS)), int(rng.integers(8 * 3600, 17 * 3600))
+        for i in range(12):
+            arc = 2 + i % 2
+            when = le.START + timedelta(days=day, seconds=ct + 60 * i)
+            weight = (4.0 if run == 0 and arc == 2 else 1.0) * float(rng.lognormal(0.0, 0.1))
+            row = le._row(w, arc, weight, when, rng, [-1], "traversal")
+            rows.append({**row, "trace": f"r{run:02d}"})
+    dp = _write_runs(tmp_path_factory.mktemp("one_odd_run"), rows)
+    train.train_all(dp, min_events=25, seed=0, world=w)
+    return dp
+
+
+def test_a_leaf_of_one_run_answers_from_its_parent(one_odd_run: DataPaths) -> None:
+    """Folds of single events keep a leaf for the odd run's situation (its other events predict
+    it); one run is one situation, so that leaf answers nowhere and its parent prices it."""
+    events = db.query(one_odd_run, "training_set", min_events=1, half_life_days=None)
+    trained = train.fit_lookup(events, le.world(), TrainingSettings(min_events=25, seed=0))
+    tree, own = trained.trees[2], events.filter(pl.col("arc") == 2)
+    X = own.select(FEATURES)
+    odd = (own["trace"] == "r00").to_numpy()
+    leaf = tree.model.apply(tree.encode(X))
+    assert tree.predict(X)[odd].min() > 3.0  # the tree keeps the odd run's leaf
+    assert set(leaf[odd].tolist()).isdisjoint(leaf[~odd].tolist())
+    rows = train.extent_rows(tree, X, own["sample_weight"].to_numpy(), own["trace"].to_numpy())
+    hits = np.array([train.in_row(r, X) for r in rows])
+    assert (hits.sum(axis=0) == 1).all()  # still a partition of the situations
+    for r, hit in zip(rows, hits, strict=True):
+        if hit[odd].any():  # the odd run's situations: an ancestor answers
+            assert r["node"] != r["leaf"] and r["node"] not in leaf[odd] and r["weight"] < 2.0
+    lookup = CostLookup.load(one_odd_run.costs)
+    first = own.filter(pl.col("trace") == "r00").row(0, named=True)
+    when = le.START + timedelta(days=int(first["date"]) - le.START.day, seconds=first["ct_s"])
+    got = lookup.weights(Situation(when, first["speed_cm_s"], -1, first["goal"]), [2])
+    assert got.levels[2] == "arc" and got.weights[2] < 2.0  # parents: the run among others
 
 
 @pytest.fixture(scope="module")
@@ -374,7 +384,9 @@ def no_weekend_lunch(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
         for i, arc in enumerate((12, 13, 14, 15, 17, 21) + ((19,) if run % 6 == 0 else ())):
             when = le.START + timedelta(days=day, seconds=ct + 60 * i)
             weight = le.true_weight(w.arcs[arc].type, when) * float(rng.lognormal(0.0, 0.05))
-            rows.append({**le._row(w, arc, weight, when, rng, [-1], "traversal"), "trace": str(run)})
+            rows.append(
+                {**le._row(w, arc, weight, when, rng, [-1], "traversal"), "trace": str(run)}
+            )
     dp = _write_runs(tmp_path_factory.mktemp("no_weekend_lunch"), rows)
     train.train_all(dp, min_events=25, seed=0, world=w)
     return dp
@@ -400,7 +412,12 @@ def test_a_day_the_leaf_never_saw_answers_from_the_ancestor_that_did(
     assert (hits == 1).all()  # the rows still partition the situations
     # arc 12's own tree: its lunch leaf answers Mon-Fri, an ancestor the weekend
     own = events.filter(pl.col("arc") == 12)
-    rows = train.extent_rows(trained.trees[12], own.select(FEATURES), own["sample_weight"])
+    rows = train.extent_rows(
+        trained.trees[12],
+        own.select(FEATURES),
+        own["sample_weight"].to_numpy(),
+        own["trace"].to_numpy(),
+    )
     sat = pl.DataFrame([costs.situation_row(Situation(SAT_NOON, 35.0, -1, "O4"))])
     (at_sat,) = [r for r in rows if train.in_row(r, sat)[0]]
     assert at_sat["node"] != at_sat["leaf"] and at_sat["events"] == 0
