@@ -49,7 +49,7 @@ from pipeline.stages.traversals import CellRoutes
 from pipeline.studies.evaluate import state_path_events, truth_rows
 from pipeline.studies.loop import mode_rounds
 
-FORMAT = "sitcost-learning/3"
+FORMAT = "sitcost-learning/4"
 
 # Haigh & Veloso section 6.1, for the side-by-side table.
 PAPER = {
@@ -788,6 +788,15 @@ class Share(TypedDict):
     ci95: list[float] | None
 
 
+class Gain(TypedDict):
+    """The oracle's mean improvement over default costs (seconds per task) and its 95% bootstrap
+    interval; ``resolved``: the interval lies above 0 (else every share is a ratio of noise)."""
+
+    seconds: float
+    ci95: list[float]
+    resolved: bool
+
+
 class PlannerRow(TypedDict):
     planner: str
     mean_travel_s: float
@@ -800,6 +809,7 @@ class BenefitTable(TypedDict):
     measure: str
     tasks: int
     runs_per_task: int
+    oracle_gain: Gain
     rows: list[PlannerRow]
 
 
@@ -905,6 +915,22 @@ def share_ci(
     }
 
 
+def gain_ci(default: np.ndarray, oracle: np.ndarray, repeats: int, seed: int) -> Gain:
+    """The oracle's gain over default costs with the task resamples of share_ci."""
+    d, o = (a.reshape(-1, repeats).mean(axis=1) for a in (default, oracle))
+    idx = np.random.default_rng(seed).integers(d.size, size=(BOOTSTRAP, d.size))
+    return _gain(float(d.mean() - o.mean()), d[idx].mean(axis=1) - o[idx].mean(axis=1))
+
+
+def _gain(seconds: float, resampled: np.ndarray) -> Gain:
+    lo, hi = np.percentile(resampled, [2.5, 97.5])
+    return {
+        "seconds": round(seconds, 3),
+        "ci95": [round(float(lo), 3), round(float(hi), 3)],
+        "resolved": bool(lo > 0),
+    }
+
+
 def benefit_rows(times: dict[str, np.ndarray], repeats: int, seed: int) -> list[PlannerRow]:
     """Every planner's mean time and share, in ORDER."""
     return [
@@ -932,9 +958,10 @@ def adjusted_rows(
     controls: dict[str, tuple[np.ndarray, np.ndarray]],
     repeats: int,
     seed: int,
-) -> tuple[list[PlannerRow], Adjustment]:
-    """Every planner's regression-adjusted mean time and share (ESTIMATOR), in ORDER, with the
-    same task resamples as share_ci (so the plain and adjusted intervals compare)."""
+) -> tuple[list[PlannerRow], Adjustment, Gain]:
+    """Every planner's regression-adjusted mean time and share (ESTIMATOR), in ORDER, and the
+    oracle's adjusted gain, with the task resamples of share_ci (so the plain and adjusted
+    intervals compare)."""
     names = [k for k in ORDER if k in times and k in controls]
     y = np.stack([times[k] for k in names]).reshape(len(names), -1, repeats)
     d = np.stack([controls[k][0] - controls[k][1] for k in names]).reshape(y.shape)
@@ -983,7 +1010,7 @@ def adjusted_rows(
         "beta": round(float(beta[0]), 4),
         "correlation": round(float(corr[0]), 4),
     }
-    return rows, adjustment
+    return rows, adjustment, _gain(float(full[base, 0] - full[best, 0]), boot[base] - boot[best])
 
 
 @dataclass(frozen=True)
@@ -1071,18 +1098,20 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
         if mask.any()
     ]
     r, seed = study.repeats, study.seed
-    adjusted, adjustment = adjusted_rows(sim, ctl, r, seed)
+    adjusted, adjustment, adjusted_gain = adjusted_rows(sim, ctl, r, seed)
     return {
         "simulation": {
             "measure": "simulation",
             "tasks": len(study.sim_tasks) // r,
             "runs_per_task": r,
+            "oracle_gain": gain_ci(sim["default"], sim["oracle"], r, seed),
             "rows": benefit_rows(sim, r, seed),
         },
         "simulation_adjusted": {
             "measure": "simulation_adjusted",
             "tasks": len(study.sim_tasks) // r,
             "runs_per_task": r,
+            "oracle_gain": adjusted_gain,
             "rows": adjusted,
         },
         "adjustment": adjustment,
@@ -1090,6 +1119,7 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
             "measure": "true_model",
             "tasks": len(study.model_tasks),
             "runs_per_task": 1,
+            "oracle_gain": gain_ci(model["default"], model["oracle"], 1, seed),
             "rows": benefit_rows(model, 1, seed),
         },
         "by_situation": by_situation,

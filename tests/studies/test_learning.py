@@ -33,6 +33,7 @@ from pipeline.studies.learning import (
     captured,
     every_planned_route,
     expected_slowdowns,
+    gain_ci,
     heldout_errors,
     learning_report,
     parse_report,
@@ -213,6 +214,19 @@ def test_share_intervals_resample_tasks() -> None:
     assert ci is not None and ci[0] < share < ci[1]
     assert ci[1] - ci[0] < 0.05  # common random numbers: a narrow interval
     assert share_ci(oracle, half, oracle, repeats=1, seed=0) == {"share": None, "ci95": None}
+    gain = gain_ci(default, oracle, repeats=2, seed=0)
+    assert gain["resolved"] and gain["seconds"] == pytest.approx(10.0, abs=0.2)
+    assert gain["ci95"][0] < gain["seconds"] < gain["ci95"][1]
+
+
+def test_a_gain_within_noise_is_not_resolved() -> None:
+    """A dataset whose oracle saves nothing (the depot's 0.01 s): every share is a ratio of
+    noise, and the gain says so."""
+    rng = np.random.default_rng(3)
+    default = rng.normal(120, 15, 2000)
+    oracle = default + rng.normal(0, 5, 2000)  # same routes up to noise: no gain at all
+    gain = gain_ci(default, oracle, repeats=2, seed=0)
+    assert not gain["resolved"] and gain["ci95"][0] < 0 < gain["ci95"][1]
 
 
 def _oracle(dp: DataPaths) -> OraclePlanner:
@@ -286,7 +300,8 @@ def test_the_adjusted_share_is_unbiased_and_narrower_on_a_known_answer() -> None
     plain, adjusted, widths, betas = [], [], [], []
     for rep in range(60):
         times, controls = _synthetic(rng, m, repeats)
-        rows, adj = adjusted_rows(times, controls, repeats, seed=rep)
+        rows, adj, gain = adjusted_rows(times, controls, repeats, seed=rep)
+        assert gain["resolved"] and gain["ci95"][0] < gain["seconds"] < gain["ci95"][1]
         learned = next(r for r in rows if r["planner"] == "learned")["share"]
         raw = share_ci(times["default"], times["learned"], times["oracle"], repeats, seed=rep)
         assert learned["share"] is not None and raw["share"] is not None

@@ -52,6 +52,7 @@ from pipeline.model.planner import NoRoute, Plan, Planner, arc_time_s
 from pipeline.model.world import World
 from pipeline.studies.learning import (
     CurvePoint,
+    Gain,
     LoopPoint,
     PlanningBenefit,
     Share,
@@ -758,6 +759,11 @@ def _share_text(share: Share) -> str:
     return f"{share['share']:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
 
 
+def _gain_text(gain: Gain) -> str:
+    lo, hi = gain["ci95"]
+    return f"{gain['seconds']:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
 def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
     sim, model = pb["simulation"], pb["true_model"]
     names = [r["planner"] for r in sim["rows"]]
@@ -769,6 +775,20 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
         f"{training.get('prior', '?')!s} for the others. The share is of the oracle's "
         "improvement over default costs, with a 95% bootstrap interval over tasks."
     )
+    gains = {"simulated": sim["oracle_gain"], "under the true model": model["oracle_gain"]}
+    out += para(
+        "The oracle's gain over default costs, seconds per task: "
+        + "; ".join(f"{_gain_text(g)} {m}" for m, g in gains.items())
+        + "."
+    )
+    unresolved = [m for m, g in gains.items() if not g["resolved"]]
+    if unresolved:
+        out += para(
+            "No situation-dependent gain to share ("
+            + ", ".join(unresolved)
+            + "): the oracle's interval reaches 0, so on this dataset knowing the situation does "
+            "not change the best routes measurably, and every share there is a ratio of noise."
+        )
     out += figure(
         svg.bar_chart(
             names,

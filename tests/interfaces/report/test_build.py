@@ -174,6 +174,27 @@ def test_missing_reports_get_a_notice_not_a_failure(
     assert "no figures for dataset" in (out / "recovery.html").read_text()
 
 
+def test_the_benefit_page_says_when_there_is_no_gain_to_share(
+    trained_small: DataPaths, json_reports: dict[str, Path], tmp_path: Path
+) -> None:
+    """The real study's figures, once as computed and once with the simulated gain made as
+    unresolved as the depot's (its oracle saves 0.01 s per task)."""
+    doc = orjson.loads(json_reports["learning"].read_bytes())
+    (entry,) = doc.values()
+    sim = entry["planning_benefit"]["simulation"]
+    files = {k: v for k, v in json_reports.items() if k != "learning"}
+    for resolved in (True, False):
+        sim["oracle_gain"] = {"seconds": 0.01, "ci95": [-2.4, 2.5], "resolved": resolved}
+        sim["oracle_gain"] |= {} if not resolved else {"ci95": [0.004, 0.02]}
+        out, learning = tmp_path / str(resolved), tmp_path / f"{resolved}.json"
+        learning.write_bytes(orjson.dumps(doc))
+        build(trained_small, out, {**files, "learning": learning})
+        benefit = (out / "benefit.html").read_text()
+        assert "The oracle&#39;s gain over default costs" in benefit
+        assert ("0.01 [-2.40, 2.50] simulated" in benefit) is not resolved
+        assert ("No situation-dependent gain to share (simulated" in benefit) is not resolved
+
+
 def test_stale_arc_pages_are_removed(trained_small: DataPaths, tmp_path: Path) -> None:
     (tmp_path / "arc-9999.html").write_text("old")
     build(trained_small, tmp_path, tmp_path / "x")
