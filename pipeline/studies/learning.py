@@ -789,12 +789,19 @@ class Share(TypedDict):
 
 
 class Gain(TypedDict):
-    """The oracle's mean improvement over default costs (seconds per task) and its 95% bootstrap
-    interval; ``resolved``: the interval lies above 0 (else every share is a ratio of noise)."""
+    """The oracle's mean improvement over default costs (seconds per task), its 95% bootstrap
+    interval and its fraction of the default trip; ``resolved``: the interval lies above 0 and
+    the gain is at least NEGLIGIBLE_GAIN of the trip (else every share is a ratio of noise)."""
 
     seconds: float
     ci95: list[float]
+    of_trip: float
     resolved: bool
+
+
+# Under the true model there is no run noise, so 6 ms of a 62 s trip (the depot) is "significant";
+# a thousandth of a trip (60 ms a minute) changes no route choice worth a share.
+NEGLIGIBLE_GAIN = 1e-3
 
 
 class PlannerRow(TypedDict):
@@ -919,15 +926,17 @@ def gain_ci(default: np.ndarray, oracle: np.ndarray, repeats: int, seed: int) ->
     """The oracle's gain over default costs with the task resamples of share_ci."""
     d, o = (a.reshape(-1, repeats).mean(axis=1) for a in (default, oracle))
     idx = np.random.default_rng(seed).integers(d.size, size=(BOOTSTRAP, d.size))
-    return _gain(float(d.mean() - o.mean()), d[idx].mean(axis=1) - o[idx].mean(axis=1))
+    gain = float(d.mean() - o.mean())
+    return _gain(gain, d[idx].mean(axis=1) - o[idx].mean(axis=1), float(d.mean()))
 
 
-def _gain(seconds: float, resampled: np.ndarray) -> Gain:
+def _gain(seconds: float, resampled: np.ndarray, trip: float) -> Gain:
     lo, hi = np.percentile(resampled, [2.5, 97.5])
     return {
         "seconds": round(seconds, 3),
         "ci95": [round(float(lo), 3), round(float(hi), 3)],
-        "resolved": bool(lo > 0),
+        "of_trip": round(seconds / trip, 5),
+        "resolved": bool(lo > 0 and seconds >= NEGLIGIBLE_GAIN * trip),
     }
 
 
@@ -1010,7 +1019,8 @@ def adjusted_rows(
         "beta": round(float(beta[0]), 4),
         "correlation": round(float(corr[0]), 4),
     }
-    return rows, adjustment, _gain(float(full[base, 0] - full[best, 0]), boot[base] - boot[best])
+    trip = float(full[base, 0])
+    return rows, adjustment, _gain(trip - float(full[best, 0]), boot[base] - boot[best], trip)
 
 
 @dataclass(frozen=True)

@@ -227,6 +227,10 @@ def test_a_gain_within_noise_is_not_resolved() -> None:
     oracle = default + rng.normal(0, 5, 2000)  # same routes up to noise: no gain at all
     gain = gain_ci(default, oracle, repeats=2, seed=0)
     assert not gain["resolved"] and gain["ci95"][0] < 0 < gain["ci95"][1]
+    # no run noise (the true model): a sure gain of 6 ms per 62 s trip is still none to share
+    trip = rng.uniform(40, 80, 4000)
+    gain = gain_ci(trip + 0.006, trip, repeats=1, seed=0)
+    assert gain["ci95"][0] > 0 and gain["of_trip"] < 1e-3 and not gain["resolved"]
 
 
 def _oracle(dp: DataPaths) -> OraclePlanner:

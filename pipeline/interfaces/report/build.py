@@ -51,6 +51,7 @@ from pipeline.model.costs import CostLookup, Situation
 from pipeline.model.planner import NoRoute, Plan, Planner, arc_time_s
 from pipeline.model.world import World
 from pipeline.studies.learning import (
+    NEGLIGIBLE_GAIN,
     CurvePoint,
     Gain,
     LoopPoint,
@@ -761,7 +762,7 @@ def _share_text(share: Share) -> str:
 
 def _gain_text(gain: Gain) -> str:
     lo, hi = gain["ci95"]
-    return f"{gain['seconds']:.2f} [{lo:.2f}, {hi:.2f}]"
+    return f"{gain['seconds']:.2f} [{lo:.2f}, {hi:.2f}] ({gain['of_trip']:.2%} of a trip)"
 
 
 def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
@@ -786,8 +787,9 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
         out += para(
             "No situation-dependent gain to share ("
             + ", ".join(unresolved)
-            + "): the oracle's interval reaches 0, so on this dataset knowing the situation does "
-            "not change the best routes measurably, and every share there is a ratio of noise."
+            + f"): the oracle's interval reaches 0 or its gain is under {NEGLIGIBLE_GAIN:.1%} of a "
+            "trip, so on this dataset knowing the situation does not change the best routes "
+            "measurably, and every share there is a ratio of noise."
         )
     out += figure(
         svg.bar_chart(

@@ -184,14 +184,14 @@ def test_the_benefit_page_says_when_there_is_no_gain_to_share(
     sim = entry["planning_benefit"]["simulation"]
     files = {k: v for k, v in json_reports.items() if k != "learning"}
     for resolved in (True, False):
-        sim["oracle_gain"] = {"seconds": 0.01, "ci95": [-2.4, 2.5], "resolved": resolved}
-        sim["oracle_gain"] |= {} if not resolved else {"ci95": [0.004, 0.02]}
+        sim["oracle_gain"] = {"seconds": 0.01, "ci95": [-2.4, 2.5], "of_trip": 1e-4}
+        sim["oracle_gain"] |= {"resolved": resolved}
         out, learning = tmp_path / str(resolved), tmp_path / f"{resolved}.json"
         learning.write_bytes(orjson.dumps(doc))
         build(trained_small, out, {**files, "learning": learning})
         benefit = (out / "benefit.html").read_text()
         assert "The oracle&#39;s gain over default costs" in benefit
-        assert ("0.01 [-2.40, 2.50] simulated" in benefit) is not resolved
+        assert "0.01 [-2.40, 2.50] (0.01% of a trip) simulated" in benefit
         assert ("No situation-dependent gain to share (simulated" in benefit) is not resolved
 
 
