@@ -247,12 +247,7 @@ def _candidates(path_alphas: np.ndarray) -> np.ndarray:
 
 
 def _cv_curve(
-    X: np.ndarray,
-    y: np.ndarray,
-    w: np.ndarray,
-    full: DecisionTreeRegressor,
-    seed: int,
-    folds: int,
+    X: np.ndarray, y: np.ndarray, w: np.ndarray, full: DecisionTreeRegressor, seed: int, folds: int
 ) -> CVCurve:
     path = full.cost_complexity_pruning_path(X, y, sample_weight=w)
     alphas = _candidates(np.asarray(path.ccp_alphas))
