@@ -449,16 +449,18 @@ class GroupPrior:
     key: str
     tree: FittedTree
     within_var: float  # sigma^2: variance of one event's ratio around its arc's mean ratio
-    between_var: float  # tau^2: variance of the arcs' mean ratios around 1
+    between_var: float  # tau^2: variance of the arcs' mean ratios around their center
     strength: float  # k = sigma^2 / tau^2, in events
+    center: float  # the typical arc's mean ratio (median over arcs): where factors shrink to
     rows: list[dict[str, Any]]  # the tree's leaf rows, open ends cut to the events (open_end_rows)
 
 
 def _ratio_spread(
     ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, min_events: int
-) -> tuple[float, float]:
-    """(sigma^2, tau^2) of weight ratios: within arcs, and between the arcs' means (method of
-    moments, over arcs with at least MIN_LEAF events; tau^2 from min_events if it cannot be)."""
+) -> tuple[float, float, float]:
+    """(sigma^2, tau^2, center) of weight ratios: within arcs, between the arcs' means and
+    their median (method of moments, over arcs with at least MIN_LEAF events; tau^2 from
+    min_events and center 1 if it cannot be)."""
     df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
     per = (
         df.group_by("arc")
@@ -476,10 +478,11 @@ def _ratio_spread(
     big = per.filter(pl.col("n") >= MIN_LEAF)
     floor = sigma2 / (10.0 * min_events)  # at most 10 x min_events events of prior strength
     if big.height < 3:
-        return sigma2, sigma2 / min_events
+        return sigma2, sigma2 / min_events, 1.0
     m = big["m"].to_numpy()
-    tau2 = float(np.mean((m - 1.0) ** 2) - np.mean(sigma2 / big["sw"].to_numpy()))
-    return sigma2, max(tau2, floor)
+    center = float(np.median(m))
+    tau2 = float(np.mean((m - center) ** 2) - np.mean(sigma2 / big["sw"].to_numpy()))
+    return sigma2, max(tau2, floor), center
 
 
 def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSettings) -> GroupPrior:
@@ -489,9 +492,9 @@ def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSett
     w = events["sample_weight"].to_numpy().astype(np.float64)
     tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
     ratio = y / tree.predict(X)
-    sigma2, tau2 = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
+    sigma2, tau2, center = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
     rows = open_end_rows(tree, X, w, events["trace"].to_numpy())
-    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, rows)
+    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, center, rows)
 
 
 Span = tuple[float | None, float | None]  # (lo, hi] along ct_s; None: unbounded
@@ -723,7 +726,7 @@ def pooled_rows(
     for node, lr in sorted(l_rows.items()):
         in_l, at_l = in_ls[node], at_ls[node]
         n_l = float(w[at_l].sum())
-        factor = (float((ratio * w)[at_l].sum()) + k) / (n_l + k)
+        factor = (float((ratio * w)[at_l].sum()) + k * prior.center) / (n_l + k)
         var_f = prior.within_var / (n_l + k)
         for j, gr in sorted(g_rows.items()):
             cond = _intersect(lr, gr)

@@ -426,3 +426,39 @@ def test_a_day_the_leaf_never_saw_answers_from_the_ancestor_that_did(
     wed_w = lookup.weights(Situation(WED_NOON, 35.0, -1, "O4"), [12, 19]).weights
     for arc in (12, 19):
         assert wed_w[arc] > 3.5 and sat_w[arc] < 0.7 * wed_w[arc]
+
+
+@pytest.fixture(scope="module")
+def one_busy_slow_arc(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """Corridor A over 40 runs: arcs 1-3 clear (1.0, 40 events each), arc 4 always slowed x3 and
+    traversed 300 times, arc 5 never traversed."""
+    rng = np.random.default_rng(11)
+    w = le.world()
+    rows = []
+    for arc, n, slow in ((1, 40, 1.0), (2, 40, 1.0), (3, 40, 1.0), (4, 300, 3.0)):
+        for i in range(n):
+            day, ct = int(rng.integers(le.DAYS)), int(rng.integers(8 * 3600, 17 * 3600))
+            when = le.START + timedelta(days=day, seconds=ct)
+            weight = slow * float(rng.lognormal(0.0, 0.1))
+            row = le._row(w, arc, weight, when, rng, [-1], "traversal")
+            rows.append({**row, "trace": f"r{i % 40:02d}"})
+    dp = _write_runs(tmp_path_factory.mktemp("one_busy_slow_arc"), rows)
+    train.train_all(dp, min_events=25, seed=0, world=w)
+    return dp
+
+
+def test_an_unseen_arc_is_priced_as_the_typical_arc_of_its_group(
+    one_busy_slow_arc: DataPaths,
+) -> None:
+    """The group's events are mostly the busy slow arc's, so their mean is ~2.7; the typical
+    arc of the group (the median of its arcs' mean ratios) is clear, and so is the unseen one."""
+    events = db.query(one_busy_slow_arc, "training_set", min_events=1, half_life_days=None)
+    prior = train.fit_lookup(events, le.world(), TrainingSettings(min_events=25, seed=0)).priors[5]
+    assert prior.key == "corridor/A" and prior.tree.n_leaves == 1
+    group_mean = float(prior.tree.model.tree_.value[0, 0, 0])
+    assert group_mean > 2.4 and 0.3 < prior.center < 0.45  # 1.0 / 2.7 and 3.0 / 2.7
+    got = CostLookup.load(one_busy_slow_arc.costs).weights(
+        Situation(WED_9, 35.0, -1, "O4"), [1, 4, 5]
+    )
+    assert got.levels[5] == "corridor" and abs(got.weights[5] - 1.0) < 0.15
+    assert abs(got.weights[1] - 1.0) < 0.15 and abs(got.weights[4] - 3.0) < 0.3
