@@ -8,7 +8,7 @@ for readers without Parquet; :meth:`CostLookup.load` reads either.
 
 An arc with too few events for a tree of its own gets the leaves of its group's tree (level
 ``corridor``: arcs of its type and corridor; ``type``; ``global``: all arcs), scaled by its own
-factor shrunk toward 1 (``sitcost train --prior pooled``, the default); ``--prior flat`` keeps the
+factor shrunk toward the group's typical arc (``sitcost train --prior pooled``, the default); ``--prior flat`` keeps the
 paper's default weight 1.0 for them. Every leaf carries its spread (``std``) and the standard
 error of its weight (``se``); :class:`CostResult` says which level answered each arc. The
 training settings travel with the lookup (:class:`TrainingSettings`, Parquet schema metadata and

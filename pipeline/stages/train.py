@@ -23,11 +23,12 @@ smallest group of arcs it belongs to whose other arcs have ``min_events`` events
 on the whole group's events with the prior arc left out (arc ids mean different turns on
 different arcs). In each cell of (the arc's own leaf, the group's leaf) the weight is the
 partial-pooling mean (n x own mean + k x prior) / (n + k), prior = the group leaf's weight times
-the arc's factor in its own leaf (its mean ratio to the group tree there, shrunk toward 1), and
-k = within-arc / between-arc variance of the ratios (empirical Bayes on the group's arcs;
-``min_events`` when it cannot be estimated). So an arc with many events keeps its own tree where
-its data are dense and borrows the group's pattern (a lunch crowd it saw too rarely) where they
-are not; an arc without a tree of its own (fewer than ``min_events`` events) is one own leaf, and
+the arc's factor in its own leaf (its mean ratio to the group tree there, shrunk toward the
+group's typical arc: the median of its arcs' mean ratios, not 1, which is the event-weighted
+mean and so the busiest arcs'), and k = within-arc / between-arc variance of the ratios
+(empirical Bayes on the group's arcs; ``min_events`` when it cannot be estimated). So an arc
+with many events keeps its own tree where its data are dense and borrows the group's pattern (a
+lunch crowd it saw too rarely) where they are not; an arc without a tree of its own (fewer than ``min_events`` events) is one own leaf, and
 one never traversed gets the group tree itself, with the between-arc spread as uncertainty.
 A node, of a group's tree or an arc's own, answers only where its events are: not at all if they
 all come from one run (one situation, however many events), else on the days of the week it has
@@ -704,7 +705,8 @@ def pooled_rows(
     In the cell of own row l and group leaf j the weight is (n w + k p) / (n + k): n, w = the
     sample weight and mean of the arc's events in the cell, k = the group's prior strength, p =
     the group leaf's weight times the arc's factor in l (its mean ratio to the group tree there,
-    shrunk toward 1 with the same k). An arc without a tree of its own is one leaf l.
+    shrunk toward the group's center, its typical arc's ratio, with the same k). An arc without
+    a tree of its own is one leaf l.
     """
     X = own.select(FEATURES)
     y = own["weight"].to_numpy().astype(np.float64)
