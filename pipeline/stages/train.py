@@ -23,11 +23,12 @@ smallest group of arcs it belongs to whose other arcs have ``min_events`` events
 on the whole group's events with the prior arc left out (arc ids mean different turns on
 different arcs). In each cell of (the arc's own leaf, the group's leaf) the weight is the
 partial-pooling mean (n x own mean + k x prior) / (n + k), prior = the group leaf's weight times
-the arc's factor in its own leaf (its mean ratio to the group tree there, shrunk toward 1), and
-k = within-arc / between-arc variance of the ratios (empirical Bayes on the group's arcs;
-``min_events`` when it cannot be estimated). So an arc with many events keeps its own tree where
-its data are dense and borrows the group's pattern (a lunch crowd it saw too rarely) where they
-are not; an arc without a tree of its own (fewer than ``min_events`` events) is one own leaf, and
+the arc's factor in its own leaf (its mean ratio to the group tree there, shrunk toward the
+group's typical arc: the median of its arcs' mean ratios, not 1, which is the event-weighted
+mean and so the busiest arcs'), and k = within-arc / between-arc variance of the ratios
+(empirical Bayes on the group's arcs; ``min_events`` when it cannot be estimated). So an arc
+with many events keeps its own tree where its data are dense and borrows the group's pattern (a
+lunch crowd it saw too rarely) where they are not; an arc without a tree of its own (fewer than ``min_events`` events) is one own leaf, and
 one never traversed gets the group tree itself, with the between-arc spread as uncertainty.
 A node, of a group's tree or an arc's own, answers only where its events are: not at all if they
 all come from one run (one situation, however many events), else on the days of the week it has
@@ -449,16 +450,18 @@ class GroupPrior:
     key: str
     tree: FittedTree
     within_var: float  # sigma^2: variance of one event's ratio around its arc's mean ratio
-    between_var: float  # tau^2: variance of the arcs' mean ratios around 1
+    between_var: float  # tau^2: variance of the arcs' mean ratios around their center
     strength: float  # k = sigma^2 / tau^2, in events
+    center: float  # the typical arc's mean ratio (median over arcs): where factors shrink to
     rows: list[dict[str, Any]]  # the tree's leaf rows, open ends cut to the events (open_end_rows)
 
 
 def _ratio_spread(
     ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, min_events: int
-) -> tuple[float, float]:
-    """(sigma^2, tau^2) of weight ratios: within arcs, and between the arcs' means (method of
-    moments, over arcs with at least MIN_LEAF events; tau^2 from min_events if it cannot be)."""
+) -> tuple[float, float, float]:
+    """(sigma^2, tau^2, center) of weight ratios: within arcs, between the arcs' means and
+    their median (method of moments, over arcs with at least MIN_LEAF events; tau^2 from
+    min_events and center 1 if it cannot be)."""
     df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
     per = (
         df.group_by("arc")
@@ -476,10 +479,11 @@ def _ratio_spread(
     big = per.filter(pl.col("n") >= MIN_LEAF)
     floor = sigma2 / (10.0 * min_events)  # at most 10 x min_events events of prior strength
     if big.height < 3:
-        return sigma2, sigma2 / min_events
+        return sigma2, sigma2 / min_events, 1.0
     m = big["m"].to_numpy()
-    tau2 = float(np.mean((m - 1.0) ** 2) - np.mean(sigma2 / big["sw"].to_numpy()))
-    return sigma2, max(tau2, floor)
+    center = float(np.median(m))
+    tau2 = float(np.mean((m - center) ** 2) - np.mean(sigma2 / big["sw"].to_numpy()))
+    return sigma2, max(tau2, floor), center
 
 
 def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSettings) -> GroupPrior:
@@ -489,9 +493,9 @@ def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSett
     w = events["sample_weight"].to_numpy().astype(np.float64)
     tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
     ratio = y / tree.predict(X)
-    sigma2, tau2 = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
+    sigma2, tau2, center = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
     rows = open_end_rows(tree, X, w, events["trace"].to_numpy())
-    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, rows)
+    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, center, rows)
 
 
 Span = tuple[float | None, float | None]  # (lo, hi] along ct_s; None: unbounded
@@ -701,7 +705,8 @@ def pooled_rows(
     In the cell of own row l and group leaf j the weight is (n w + k p) / (n + k): n, w = the
     sample weight and mean of the arc's events in the cell, k = the group's prior strength, p =
     the group leaf's weight times the arc's factor in l (its mean ratio to the group tree there,
-    shrunk toward 1 with the same k). An arc without a tree of its own is one leaf l.
+    shrunk toward the group's center, its typical arc's ratio, with the same k). An arc without
+    a tree of its own is one leaf l.
     """
     X = own.select(FEATURES)
     y = own["weight"].to_numpy().astype(np.float64)
@@ -723,7 +728,7 @@ def pooled_rows(
     for node, lr in sorted(l_rows.items()):
         in_l, at_l = in_ls[node], at_ls[node]
         n_l = float(w[at_l].sum())
-        factor = (float((ratio * w)[at_l].sum()) + k) / (n_l + k)
+        factor = (float((ratio * w)[at_l].sum()) + k * prior.center) / (n_l + k)
         var_f = prior.within_var / (n_l + k)
         for j, gr in sorted(g_rows.items()):
             cond = _intersect(lr, gr)
