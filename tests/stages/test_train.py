@@ -168,11 +168,16 @@ def test_one_se_rule_on_a_known_curve() -> None:
 @pytest.fixture(scope="module")
 def pooled(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
     """The lobby events with arc 41 twice as slow as every corridor, trained with the prior."""
-    root = tmp_path_factory.mktemp("pooled")
-    dp = DataPaths(root)
     df = le.events_frame().with_columns(
         weight=pl.when(pl.col("arc") == 41).then(pl.col("weight") * 2).otherwise(pl.col("weight"))
     )
+    return _trained(tmp_path_factory.mktemp("pooled"), df)
+
+
+def _trained(root: Path, df: pl.DataFrame) -> DataPaths:
+    """Events (each with its run in ``trace``) as one staging partition per run, in their
+    order, compacted and trained with the pooled prior on wean-lobby."""
+    dp = DataPaths(root)
     names = tables.schema("events").names
     for (trace,), part in df.group_by("trace", maintain_order=True):
         part = part.with_columns(event=pl.int_range(part.height, dtype=pl.Int32))
@@ -241,6 +246,18 @@ def test_settings_travel_with_the_lookup(pooled: DataPaths, tmp_path: Path) -> N
 MON_9, MON_NOON = datetime(2025, 3, 3, 9, 0), datetime(2025, 3, 3, 12, 0)
 
 
+def _run_event(
+    arc: int, weight: float, when: datetime, rng: np.random.Generator, run: str
+) -> dict[str, object]:
+    """One traversal event of ``arc`` on wean-lobby, in run ``run`` (its ``trace``)."""
+    return {**le._row(le.world(), arc, weight, when, rng, [-1], "traversal"), "trace": run}
+
+
+def _trained_runs(root: Path, rows: list[dict[str, object]]) -> DataPaths:
+    """Event rows (each with its run in ``trace``) in time order, written and trained (_trained)."""
+    return _trained(root, pl.DataFrame(rows).sort("entry_ns"))
+
+
 @pytest.fixture(scope="module")
 def lunch_edge(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
     """Lobby events where Mon/Tue/Fri are seen only in the lunch crowd (x4) and the other days
@@ -262,11 +279,8 @@ def lunch_edge(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
                 ct = ct if day in (5, 12) or not le.LUNCH[0] <= ct < le.LUNCH[1] else ct - 4 * 3600
             when = le.START + timedelta(days=day, seconds=ct)
             weight = le.true_weight(w.arcs[arc].type, when) * float(rng.lognormal(0.0, 0.05))
-            row = le._row(w, arc, weight, when, rng, [-1], "traversal")
-            rows.append({**row, "trace": f"day{day:02d}"})  # a run a day
-    dp = _write_runs(tmp_path_factory.mktemp("lunch_edge"), rows)
-    train.train_all(dp, min_events=25, seed=0, world=w)
-    return dp
+            rows.append(_run_event(arc, weight, when, rng, f"day{day:02d}"))  # a run a day
+    return _trained_runs(tmp_path_factory.mktemp("lunch_edge"), rows)
 
 
 def test_a_leaf_open_toward_the_morning_answers_only_where_its_events_are(
@@ -313,24 +327,11 @@ def test_a_leaf_bounded_by_splits_is_not_cut(pooled: DataPaths) -> None:
 
 
 # ------------------------------------------------------------------------- one run; days a leaf never saw
-def _write_runs(root: Path, rows: list[dict[str, object]]) -> DataPaths:
-    """Events (each with its run in ``trace``) as one staging partition per run, compacted."""
-    dp = DataPaths(root)
-    names = tables.schema("events").names
-    df = pl.DataFrame(rows).sort("entry_ns")
-    for (trace,), part in df.group_by("trace", maintain_order=True):
-        part = part.with_columns(event=pl.int_range(part.height, dtype=pl.Int32))
-        tables.write_partition("events", dp.events, str(trace), part.select(names))
-    compact.compact(dp)
-    return dp
-
-
 @pytest.fixture(scope="module")
 def one_odd_run(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
     """30 runs along corridor A (arcs 2 and 3, 6 traversals of each within 12 minutes); in run
     r00 arc 2 is slowed x4 (an obstacle that one time)."""
     rng = np.random.default_rng(0)
-    w = le.world()
     rows = []
     for run in range(30):
         day, ct = int(rng.integers(le.DAYS)), int(rng.integers(8 * 3600, 17 * 3600))
@@ -338,11 +339,8 @@ def one_odd_run(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
             arc = 2 + i % 2
             when = le.START + timedelta(days=day, seconds=ct + 60 * i)
             weight = (4.0 if run == 0 and arc == 2 else 1.0) * float(rng.lognormal(0.0, 0.1))
-            row = le._row(w, arc, weight, when, rng, [-1], "traversal")
-            rows.append({**row, "trace": f"r{run:02d}"})
-    dp = _write_runs(tmp_path_factory.mktemp("one_odd_run"), rows)
-    train.train_all(dp, min_events=25, seed=0, world=w)
-    return dp
+            rows.append(_run_event(arc, weight, when, rng, f"r{run:02d}"))
+    return _trained_runs(tmp_path_factory.mktemp("one_odd_run"), rows)
 
 
 def test_a_leaf_of_one_run_answers_from_its_parent(one_odd_run: DataPaths) -> None:
@@ -384,12 +382,8 @@ def no_weekend_lunch(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
         for i, arc in enumerate((12, 13, 14, 15, 17, 21) + ((19,) if run % 6 == 0 else ())):
             when = le.START + timedelta(days=day, seconds=ct + 60 * i)
             weight = le.true_weight(w.arcs[arc].type, when) * float(rng.lognormal(0.0, 0.05))
-            rows.append(
-                {**le._row(w, arc, weight, when, rng, [-1], "traversal"), "trace": str(run)}
-            )
-    dp = _write_runs(tmp_path_factory.mktemp("no_weekend_lunch"), rows)
-    train.train_all(dp, min_events=25, seed=0, world=w)
-    return dp
+            rows.append(_run_event(arc, weight, when, rng, str(run)))
+    return _trained_runs(tmp_path_factory.mktemp("no_weekend_lunch"), rows)
 
 
 def test_a_day_the_leaf_never_saw_answers_from_the_ancestor_that_did(
@@ -433,18 +427,14 @@ def one_busy_slow_arc(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
     """Corridor A over 40 runs: arcs 1-3 clear (1.0, 40 events each), arc 4 always slowed x3 and
     traversed 300 times, arc 5 never traversed."""
     rng = np.random.default_rng(11)
-    w = le.world()
     rows = []
     for arc, n, slow in ((1, 40, 1.0), (2, 40, 1.0), (3, 40, 1.0), (4, 300, 3.0)):
         for i in range(n):
             day, ct = int(rng.integers(le.DAYS)), int(rng.integers(8 * 3600, 17 * 3600))
             when = le.START + timedelta(days=day, seconds=ct)
             weight = slow * float(rng.lognormal(0.0, 0.1))
-            row = le._row(w, arc, weight, when, rng, [-1], "traversal")
-            rows.append({**row, "trace": f"r{i % 40:02d}"})
-    dp = _write_runs(tmp_path_factory.mktemp("one_busy_slow_arc"), rows)
-    train.train_all(dp, min_events=25, seed=0, world=w)
-    return dp
+            rows.append(_run_event(arc, weight, when, rng, f"r{i % 40:02d}"))
+    return _trained_runs(tmp_path_factory.mktemp("one_busy_slow_arc"), rows)
 
 
 def test_an_unseen_arc_is_priced_as_the_typical_arc_of_its_group(
