@@ -20,8 +20,9 @@ for category splits; it only steers the choice of tree size).
 Pooled prior (``--prior pooled``, the default): every arc is shrunk toward the tree of the
 smallest group of arcs it belongs to whose other arcs have ``min_events`` events (level
 ``corridor``: same type and corridor; ``type``; ``global``: every arc). The group tree is fitted
-on the whole group's events with the prior arc left out (arc ids mean different turns on
-different arcs). In each cell of (the arc's own leaf, the group's leaf) the weight is the
+on the whole group's events without the features whose effect goes through an arc's own
+geometry (``ARC_SPECIFIC``: the prior arc and the speed); in a group tree they only tell runs
+apart. In each cell of (the arc's own leaf, the group's leaf) the weight is the
 partial-pooling mean (n x own mean + k x prior) / (n + k), prior = the group leaf's weight times
 the arc's factor in its own leaf (its mean ratio to the group tree there, shrunk toward the
 group's typical arc: the median of its arcs' mean ratios, not 1, which is the event-weighted
@@ -41,7 +42,7 @@ and queries are clamped to the group's range.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -295,13 +296,14 @@ def fit_arc_tree(
     curve = _cv_curve(Xm, y, w, full, seed, folds)
     k = chosen_index(curve, one_se)
     model = _tree(seed, float(curve.alphas[k])).fit(Xm, y, sample_weight=w)
-    x32 = Xm.astype(np.float32).astype(np.float64)
-    ranges = {
-        f: (float(x32[:, FEATURES.index(f)].min()), float(x32[:, FEATURES.index(f)].max()))
-        for f in NUMERIC
-    }
     w2 = np.bincount(model.apply(Xm), weights=w**2, minlength=model.tree_.node_count)
-    return FittedTree(model, cats, ranges, curve, k, one_se, int(y.size), w2)
+    return FittedTree(model, cats, feature_ranges(X), curve, k, one_se, int(y.size), w2)
+
+
+def feature_ranges(X: pl.DataFrame) -> dict[str, tuple[float, float]]:
+    """Per numeric feature of X: its min and max as float32 (as the trees compare them)."""
+    x32 = {f: X[f].cast(pl.Float32).to_numpy().astype(np.float64) for f in NUMERIC}
+    return {f: (float(v.min()), float(v.max())) for f, v in x32.items()}
 
 
 # ------------------------------------------------------------------------- export
@@ -487,11 +489,13 @@ def _ratio_spread(
 
 
 def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSettings) -> GroupPrior:
-    """The tree of one group's events (prior arc left out) and its ratio spread."""
-    X = _without_prior_arc(events.select(FEATURES))
+    """The tree of one group's events (ARC_SPECIFIC features left out) and its ratio spread."""
+    X = group_view(events.select(FEATURES))
     y = events["weight"].to_numpy().astype(np.float64)
     w = events["sample_weight"].to_numpy().astype(np.float64)
     tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
+    # queries are clamped to the group's ranges: those of its events, not of the held constants
+    tree = replace(tree, ranges=feature_ranges(events))
     ratio = y / tree.predict(X)
     sigma2, tau2, center = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
     rows = open_end_rows(tree, X, w, events["trace"].to_numpy())
@@ -691,8 +695,18 @@ def _intersect(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any] | None:
     return out
 
 
-def _without_prior_arc(X: pl.DataFrame) -> pl.DataFrame:
-    return X.with_columns(pl.lit(-1, dtype=X["prior_arc"].dtype).alias("prior_arc"))
+# Features whose effect on a weight goes through the arc's own geometry, so that a group's arcs
+# do not share it: a prior arc id means different turns on different arcs, and the speed scales
+# an arc's turn and door time against its length (weight = 1 + fixed time x speed / length). In
+# a group tree they only tell runs apart: a run crosses several of the group's arcs at one speed,
+# so a split on speed isolates a few runs and lends their situation (a quiet Saturday) to no
+# query or to the wrong one. An arc's own tree still splits on both.
+ARC_SPECIFIC = {"prior_arc": -1, "speed_cm_s": 0.0}  # held at these values in group trees
+
+
+def group_view(X: pl.DataFrame) -> pl.DataFrame:
+    """X (the FEATURES columns) as a group tree sees it: ARC_SPECIFIC features held constant."""
+    return X.with_columns(pl.lit(v, dtype=X[f].dtype).alias(f) for f, v in ARC_SPECIFIC.items())
 
 
 def pooled_rows(
@@ -716,7 +730,7 @@ def pooled_rows(
     g_idx = np.full(own.height, -1, dtype=np.int64)
     g_val = np.ones(own.height)
     for j, gr in g_rows.items():  # the rows partition the situations (the arc's events among them)
-        hit = in_row(gr, _without_prior_arc(X))
+        hit = in_row(gr, group_view(X))
         g_idx[hit], g_val[hit] = j, gr["weight"]
     ratio = y / g_val
     l_rows, in_ls, at_ls = _own_cells(X, w, own["trace"].to_numpy(), tree)

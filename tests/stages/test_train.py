@@ -423,6 +423,52 @@ def test_a_day_the_leaf_never_saw_answers_from_the_ancestor_that_did(
 
 
 @pytest.fixture(scope="module")
+def quiet_fast_runs(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """The lobby over 45 weekday runs at 30-35 cm/s, 6 events each (morning, the lunch crowd x4,
+    afternoon), and 3 quiet runs at 38-39 cm/s: two at Saturday lunch and one at a weekday
+    lunch that met no crowd (a holiday). Arc 21 has 10 events: the lobby's group answers it."""
+    rng = np.random.default_rng(5)
+    rows: list[dict[str, object]] = []
+
+    def run(name: str, day: int, ct: int, speed: float, quiet: bool) -> None:
+        for i in range(6):  # one run crosses several lobby arcs at one speed
+            when = le.START + timedelta(days=day, seconds=ct + 40 * i)
+            slow = 1.0 if quiet else le.true_weight("lobby", when)
+            weight = slow * float(rng.lognormal(0.0, 0.1))
+            event = _run_event(int(rng.choice([12, 13, 14, 15, 17, 19])), weight, when, rng, name)
+            rows.append({**event, "speed_cm_s": speed})
+
+    hours = ((8 * 3600, 11 * 3600), (le.LUNCH[0], le.LUNCH[1] - 600), (14 * 3600, 17 * 3600))
+    for day in [7 * week + d for week in range(3) for d in range(5)]:
+        for lo, hi in hours:
+            name, ct = f"r{len(rows) // 6:03d}", int(rng.integers(lo, hi))
+            run(name, day, ct, rng.uniform(30, 35), False)
+    quiet = (("q0", 5, 43200, 38.6), ("q1", 12, 45000, 39.1), ("q2", 9, 43200, 38.9))
+    for name, day, ct, speed in quiet:
+        run(name, day, ct, speed, True)
+    for i in range(10):
+        when = le.START + timedelta(days=i, hours=9)
+        rows.append(_run_event(21, float(rng.lognormal(0.0, 0.1)), when, rng, f"r{i:03d}"))
+    return _trained_runs(tmp_path_factory.mktemp("quiet_fast_runs"), rows)
+
+
+def test_a_group_tree_does_not_tell_runs_apart_by_their_speed(quiet_fast_runs: DataPaths) -> None:
+    """The quiet runs share a speed that no crowd run has, so a split on the speed would isolate
+    all three of them (a split on the day only two) and price Saturday lunch at the speed of
+    the planner's robot as the crowd's ancestor does (3.5, before ARC_SPECIFIC held the speed)."""
+    events = db.query(quiet_fast_runs, "training_set", min_events=1, half_life_days=None)
+    prior = train.fit_lookup(events, le.world(), TrainingSettings(min_events=25, seed=0)).priors[21]
+    assert prior.key == "lobby/lobby"
+    split_on = {FEATURES[f] for f in prior.tree.model.tree_.feature if f >= 0}
+    assert "day_of_week" in split_on and not split_on & set(train.ARC_SPECIFIC)
+    lookup = CostLookup.load(quiet_fast_runs.costs)
+    sat, wed = (le.START + timedelta(days=d, hours=12, minutes=30) for d in (5, 2))
+    for speed in (31.0, 35.0, 39.0):  # the crowd and its absence, whatever the robot's speed
+        assert lookup.weights(Situation(sat, speed, -1, "O4"), [21]).weights[21] < 1.3
+        assert lookup.weights(Situation(wed, speed, -1, "O4"), [21]).weights[21] > 3.5
+
+
+@pytest.fixture(scope="module")
 def one_busy_slow_arc(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
     """Corridor A over 40 runs: arcs 1-3 clear (1.0, 40 events each), arc 4 always slowed x3 and
     traversed 300 times, arc 5 never traversed."""
