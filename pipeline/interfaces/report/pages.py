@@ -38,6 +38,7 @@ white-space:nowrap}
 th{background:#eef1f4}td.n{text-align:right;font-variant-numeric:tabular-nums}
 .scroll{max-height:32rem;overflow:auto;border:1px solid #ddd}
 .scroll table{margin:0}
+.wide{overflow-x:auto;max-width:100%}
 ul.arcs{columns:4 12rem;font-size:.9rem}
 code{background:#eef1f4;padding:0 .2rem;border-radius:3px}
 """

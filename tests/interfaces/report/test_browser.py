@@ -2,7 +2,8 @@
 
 Requests to anything but file:// and data: are blocked through the DevTools protocol, and the
 performance log must show that none was even attempted; the browser console must hold no error;
-every figure must have a size on screen, and each page's screenshot must not be blank.
+every figure must have a size on screen, no page may scroll sideways, and each page's
+screenshot must not be blank.
 """
 
 from __future__ import annotations
@@ -113,6 +114,11 @@ def test_every_page_opens_offline_without_errors(
             ".map(s => { const r = s.getBoundingClientRect(); return [r.width, r.height]; });"
         )
         assert all(w > 50 and h > 50 for w, h in sizes), (page.name, sizes)
+        # the page never scrolls sideways: a table wider than the window scrolls in its box
+        width = d.execute_script(  # type: ignore[attr-defined]
+            "return [document.documentElement.scrollWidth, window.innerWidth];"
+        )
+        assert width[0] <= width[1], (page.name, width)
         if page.name in (
             "costs.html",
             "day.html",

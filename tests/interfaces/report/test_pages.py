@@ -43,9 +43,9 @@ def test_table_escapes_headers_and_values_and_right_aligns_numbers() -> None:
     got = pages.table([EVIL, "n"], [[EVIL, 3], [None, 0.5]])
     assert isinstance(got, Markup) and "<script" not in got and got.count(ESCAPED) == 2
     assert str(got) == (
-        f"<table><thead><tr><th>{ESCAPED}</th><th>n</th></tr></thead><tbody>"
+        f'<div class="wide"><table><thead><tr><th>{ESCAPED}</th><th>n</th></tr></thead><tbody>'
         f'<tr><td>{ESCAPED}</td><td class="n">3</td></tr>'
-        '<tr><td></td><td class="n">0.500</td></tr></tbody></table>'
+        '<tr><td></td><td class="n">0.500</td></tr></tbody></table></div>'
     )
     assert str(pages.table(["a"], [], scroll=True)).startswith('<div class="scroll"><table>')
 
