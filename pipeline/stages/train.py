@@ -690,8 +690,7 @@ def _intersect(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any] | None:
         if both is not None and not both:
             return None
         out[f] = both
-    rules = [r for r in (a["rule"], b["rule"]) if r != "true"]
-    out["rule"] = " and ".join(rules) or "true"
+    out["rule"] = _rule(out)  # each bound once, not both rows' texts side by side
     return out
 
 

@@ -200,6 +200,18 @@ def test_every_arc_of_the_world_gets_a_level(pooled: DataPaths) -> None:
     assert rows["arc_events"].unique().to_list() == [10]
 
 
+def test_a_pooled_row_states_each_bound_once(pooled: DataPaths) -> None:
+    """A pooled cell is an own leaf's region cut by a group leaf's: its rule is the cut, each
+    feature bounded once from below and once from above, and it holds just its own situations."""
+    table = CostLookup.load(pooled.costs).table.to_dicts()
+    rows = [r for r in table if r["rule"] != "true"]
+    assert rows and any(r["level"] == "arc" and r["grp"] for r in rows)
+    for r in rows:
+        for f in costs.NUMERIC:
+            assert r["rule"].count(f"{f} >") <= 1 and r["rule"].count(f"{f} <=") <= 1, r["rule"]
+        assert r["rule"] == train._rule(r)
+
+
 def test_sparse_arcs_are_shrunk_toward_their_group(pooled: DataPaths) -> None:
     lookup = CostLookup.load(pooled.costs)
     s = Situation(WED_9, 35.0, -1, "O4")
