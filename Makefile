@@ -95,7 +95,18 @@ $(PROCESSED): $(INSTALLED) $(RAW_LIST) $(if $(RECIPE),$(RAW_DONE))
 
 train: $(TRAINED) ## fit the per-arc regression trees and export the cost lookup
 
-$(TRAINED): $(PROCESSED)
+# The lookup is a function of the events and of the code that fits them: the code's fingerprint
+# (pipeline.wiring.fingerprint.train_code) is rewritten only when it changes, so new training
+# code retrains once, and unchanged code costs a Python start.
+TRAIN_CODE := $(DATA)/.stamps/train.code
+$(TRAIN_CODE): $(INSTALLED) FORCE
+	@mkdir -p $(@D)
+	@$(PY) -m pipeline.wiring.fingerprint train > $@.new && \
+	  { cmp -s $@.new $@ && rm -f $@.new || mv -f $@.new $@; }
+
+FORCE:
+
+$(TRAINED): $(PROCESSED) $(TRAIN_CODE)
 	$(SITCOST) train $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 
 # bag datasets also measure the Viterbi evidence alternatives (no sonar in a bag)

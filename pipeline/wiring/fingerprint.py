@@ -4,11 +4,13 @@ A stage's code is its root modules and every ``pipeline`` module they import, di
 through each other (read statically from the sources, imports inside functions included),
 plus the data files its code reads as part of itself (the MCAP channel schemas for ingest).
 Editing any of them changes the key, so the stage reruns; editing a module the stage does not
-import leaves it alone.
+import leaves it alone. ``python -m pipeline.wiring.fingerprint train`` prints the training
+stage's (``train_code``), which the Makefile keeps as a stamp the lookup depends on.
 """
 
 from __future__ import annotations
 
+import argparse
 import ast
 import hashlib
 import inspect
@@ -84,3 +86,16 @@ def fingerprint(
     for fn in functions:
         h.update(f"{fn.__qualname__}\0{inspect.getsource(fn)}".encode())
     return h.hexdigest()[:16]
+
+
+def train_code() -> str:
+    """Fingerprint of the code that fits the lookup: the import closure of stages/train and the
+    SQL it runs (every sql/*.sql: small files, and an edit to one of them retrains)."""
+    return fingerprint(("stages/train",), sorted(paths.SQL.glob("*.sql")))
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description="print a stage's code fingerprint")
+    parser.add_argument("stage", choices=["train"])
+    parser.parse_args()
+    print(train_code())

@@ -82,3 +82,28 @@ def test_keys_are_stable_and_settings_still_count() -> None:
     base, other = Settings(), Settings(threshold=0.7)
     assert base.key("ingest") == other.key("ingest")
     assert base.key("viterbi") != other.key("viterbi")
+
+
+@pytest.mark.parametrize(
+    ("source", "retrains"),
+    [
+        ("pipeline/stages/train.py", True),
+        ("pipeline/model/costs.py", True),  # the lookup's table and settings
+        ("sql/training_set.sql", True),
+        ("pipeline/studies/learning.py", False),
+        ("pipeline/interfaces/report/build.py", False),
+    ],
+)
+def test_the_training_stamp_changes_with_the_code_that_fits_the_lookup(
+    sources: Path, monkeypatch: pytest.MonkeyPatch, source: str, retrains: bool
+) -> None:
+    """make retrains when train_code changes (Makefile: TRAIN_CODE), and only then."""
+    shutil.copytree(paths.SQL, sources / "sql")
+    monkeypatch.setattr(paths, "SQL", sources / "sql")
+    fp.closure.cache_clear()
+    before = fp.train_code()
+    path = sources / source
+    edit = b"\n-- edited\n" if source.endswith(".sql") else b"\n# edited\n"
+    path.write_bytes(path.read_bytes() + edit)
+    fp.closure.cache_clear()
+    assert (fp.train_code() != before) is retrains
