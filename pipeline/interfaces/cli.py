@@ -246,7 +246,11 @@ def cmd_costs(args: argparse.Namespace) -> int:
     print(f"{'arc':>5} {'type':<9} {'corridor':<8} {'weight':>7} {'se':>6} {'level':<8}  note")
     for arc, w in sorted(got.weights.items()):
         a = world.arcs[arc]
-        note = "no tree: default" if arc in got.no_tree else "; ".join(got.fallbacks.get(arc, ()))
+        note = (
+            "not in the lookup: default"
+            if arc in got.no_tree
+            else "; ".join(got.fallbacks.get(arc, ()))
+        )
         level = got.levels.get(arc, "default")
         print(
             f"{arc:>5} {a.type:<9} {a.corridor:<8} {w:7.3f} {got.se.get(arc, 0.0):6.3f} "

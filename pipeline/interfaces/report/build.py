@@ -166,7 +166,7 @@ def situation_label(when: datetime) -> str:
 
 
 def arc_weights(ctx: Context, when: datetime) -> dict[int, float | None]:
-    """Learned weight of every arc of the world at ``when`` (None: the arc has no tree)."""
+    """Learned weight of every arc of the world at ``when`` (None: the lookup has no rows)."""
     if when not in ctx.weights_at:
         arcs = sorted(ctx.world.arcs)
         if ctx.lookup is None:

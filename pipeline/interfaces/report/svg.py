@@ -27,7 +27,7 @@ COST_CLASSES: tuple[tuple[str, float, float, str, float], ...] = (
     ("somewhat more expensive (1.75-2.5)", 1.75, 2.5, "#e8731a", 5.0),
     ("much more expensive (> 2.5)", 2.5, math.inf, "#c0262d", 8.0),
 )
-NO_TREE = ("no tree: default weight", "#c9d1d9", 1.5)
+NO_TREE = ("not in the lookup: default 1.0", "#c9d1d9", 1.5)  # an arc the lookup has no rows for
 PALETTE = (
     "#1f77b4",
     "#d62728",
@@ -413,7 +413,8 @@ def map_svg(
     span_x, span_y = max(max(xs) - min(xs), 1.0), max(max(ys) - min(ys), 1.0)
     pad = 16.0
     scale = (width - 2 * pad) / span_x
-    legend_h = 15.0 * (len(COST_CLASSES) + 1 + len(routes)) + 10
+    unlearned = any(a.weight is None for a in arcs)  # the legend names what the map draws
+    legend_h = 15.0 * (len(COST_CLASSES) + int(unlearned) + len(routes)) + 10
     map_h = span_y * scale
     height = 24 + map_h + 2 * pad + legend_h
 
@@ -431,7 +432,7 @@ def map_svg(
         if a.weight is None:
             _, colour, w = NO_TREE
             dash = ' stroke-dasharray="3 3"'
-            what = "no tree (default 1.0)"
+            what = "not in the lookup (default 1.0)"
         else:
             _, _, _, colour, w = COST_CLASSES[cost_class(a.weight)]
             dash = ""
@@ -463,7 +464,7 @@ def map_svg(
             x, y = nodes[n]
             out.append(f'<circle cx="{num(sx(x))}" cy="{num(sy(y))}" r="2.5" fill="#222"/>')
             out.append(_text(sx(x) + 3, sy(y) - 3, n, 9))
-    entries = [(c[0], c[3]) for c in COST_CLASSES] + [(NO_TREE[0], NO_TREE[1])]
+    entries = [(c[0], c[3]) for c in COST_CLASSES] + ([NO_TREE[:2]] if unlearned else [])
     entries += [(r.name, r.colour) for r in routes]
     out += _legend_parts(entries, pad, 24 + map_h + 2 * pad + 6)
     return _svg(width, height, out, title)

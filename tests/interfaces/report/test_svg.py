@@ -55,7 +55,7 @@ def test_map_draws_each_arc_by_class_with_y_up() -> None:
     assert len(lines) == 2
     much, no_tree = lines
     assert much.get("stroke") == svg.COST_CLASSES[3][3] and float(much.get("stroke-width", 0)) == 8
-    assert no_tree.get("stroke-dasharray")  # no tree: dashed, default colour
+    assert no_tree.get("stroke-dasharray")  # not in the lookup: dashed, default colour
     # arc 2 goes from y=0 (b) up to y=5 (c): in SVG coordinates y decreases
     assert float(no_tree.get("y2", 0)) < float(no_tree.get("y1", 0))
     assert root.find(f".//{NS}a") is not None  # arcs with a page link to it
@@ -64,6 +64,10 @@ def test_map_draws_each_arc_by_class_with_y_up() -> None:
     legend = " ".join(t.text or "" for t in root.iter(f"{NS}text"))
     for name, *_ in svg.COST_CLASSES:
         assert name in legend
+    assert svg.NO_TREE[0] in legend
+    # a map whose arcs all have a weight does not name the default's style
+    learned = parse(map_of({1: 3.0, 2: 1.0}))
+    assert svg.NO_TREE[0] not in " ".join(t.text or "" for t in learned.iter(f"{NS}text"))
 
 
 def test_labels_are_escaped_and_output_is_deterministic() -> None:
