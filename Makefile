@@ -95,18 +95,17 @@ $(PROCESSED): $(INSTALLED) $(RAW_LIST) $(if $(RECIPE),$(RAW_DONE))
 
 train: $(TRAINED) ## fit the per-arc regression trees and export the cost lookup
 
-# The lookup is a function of the events and of the code that fits them: the code's fingerprint
-# (pipeline.wiring.fingerprint.train_code) is rewritten only when it changes, so new training
-# code retrains once, and unchanged code costs a Python start.
-TRAIN_CODE := $(DATA)/.stamps/train.code
-$(TRAIN_CODE): $(INSTALLED) FORCE
+# The lookup and the report are functions of their inputs and of the code that makes them: each
+# step's code fingerprint (pipeline.wiring.fingerprint.step_code) is a stamp rewritten only when
+# it changes, so new code reruns the step once, and unchanged code costs a Python start.
+$(DATA)/.stamps/%.code: $(INSTALLED) FORCE
 	@mkdir -p $(@D)
-	@$(PY) -m pipeline.wiring.fingerprint train > $@.new && \
+	@$(PY) -m pipeline.wiring.fingerprint $* > $@.new && \
 	  { cmp -s $@.new $@ && rm -f $@.new || mv -f $@.new $@; }
 
 FORCE:
 
-$(TRAINED): $(PROCESSED) $(TRAIN_CODE)
+$(TRAINED): $(PROCESSED) $(DATA)/.stamps/train.code
 	$(SITCOST) train $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 
 # bag datasets also measure the Viterbi evidence alternatives (no sonar in a bag)
@@ -137,7 +136,8 @@ $(EVALUATED): $(TRAINED)
 
 report: $(REPORT) ## self-contained HTML report -> reports/index.html (other datasets: reports/<DATASET>/)
 
-$(REPORT): $(TRAINED) $(wildcard reports/recovery.json reports/learning.json reports/grid.json)
+$(REPORT): $(TRAINED) $(DATA)/.stamps/report.code \
+	$(wildcard reports/recovery.json reports/learning.json reports/grid.json)
 	$(SITCOST) report --out $(@D) --key $(DATASET) \
 		--recovery reports/recovery.json --learning reports/learning.json --grid reports/grid.json
 

@@ -4,8 +4,9 @@ A stage's code is its root modules and every ``pipeline`` module they import, di
 through each other (read statically from the sources, imports inside functions included),
 plus the data files its code reads as part of itself (the MCAP channel schemas for ingest).
 Editing any of them changes the key, so the stage reruns; editing a module the stage does not
-import leaves it alone. ``python -m pipeline.wiring.fingerprint train`` prints the training
-stage's (``train_code``), which the Makefile keeps as a stamp the lookup depends on.
+import leaves it alone. The whole-dataset steps that make runs (training, the report) get the
+same: ``python -m pipeline.wiring.fingerprint train`` prints ``step_code("train")``, which the
+Makefile keeps as a stamp that the step's output depends on.
 """
 
 from __future__ import annotations
@@ -88,14 +89,27 @@ def fingerprint(
     return h.hexdigest()[:16]
 
 
-def train_code() -> str:
-    """Fingerprint of the code that fits the lookup: the import closure of stages/train and the
-    SQL it runs (every sql/*.sql: small files, and an edit to one of them retrains)."""
-    return fingerprint(("stages/train",), sorted(paths.SQL.glob("*.sql")))
+# make's whole-dataset steps: (root modules, the files their code reads as its own). The SQL is
+# every sql/*.sql (small files: an edit to one the step does not run reruns it, in seconds).
+STEPS: dict[str, tuple[tuple[str, ...], Callable[[], list[Path]]]] = {
+    "train": (("stages/train",), lambda: sorted(paths.SQL.glob("*.sql"))),
+    "report": (
+        ("interfaces/report/build",),
+        lambda: (
+            sorted(paths.SQL.glob("*.sql"))
+            + sorted((paths.PACKAGE / "interfaces" / "report" / "templates").iterdir())
+        ),
+    ),
+}
+
+
+def step_code(step: str) -> str:
+    """Fingerprint of the code of one of make's whole-dataset steps (STEPS)."""
+    roots, data = STEPS[step]
+    return fingerprint(roots, data())
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description="print a stage's code fingerprint")
-    parser.add_argument("stage", choices=["train"])
-    parser.parse_args()
-    print(train_code())
+    parser = argparse.ArgumentParser(description="print a make step's code fingerprint")
+    parser.add_argument("step", choices=sorted(STEPS))
+    print(step_code(parser.parse_args().step))

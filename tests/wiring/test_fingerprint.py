@@ -85,25 +85,33 @@ def test_keys_are_stable_and_settings_still_count() -> None:
 
 
 @pytest.mark.parametrize(
-    ("source", "retrains"),
+    ("source", "steps"),
     [
-        ("pipeline/stages/train.py", True),
-        ("pipeline/model/costs.py", True),  # the lookup's table and settings
-        ("sql/training_set.sql", True),
-        ("pipeline/studies/learning.py", False),
-        ("pipeline/interfaces/report/build.py", False),
+        ("pipeline/stages/train.py", {"train", "report"}),  # the report imports studies.learning
+        ("pipeline/model/costs.py", {"train", "report"}),  # the lookup's table and settings
+        ("sql/training_set.sql", {"train", "report"}),
+        ("pipeline/interfaces/report/svg.py", {"report"}),
+        ("pipeline/interfaces/report/templates/parts.html", {"report"}),
+        ("pipeline/interfaces/sql_shell.py", set()),
     ],
 )
-def test_the_training_stamp_changes_with_the_code_that_fits_the_lookup(
-    sources: Path, monkeypatch: pytest.MonkeyPatch, source: str, retrains: bool
+def test_a_make_step_stamp_changes_with_the_code_of_that_step(
+    sources: Path, monkeypatch: pytest.MonkeyPatch, source: str, steps: set[str]
 ) -> None:
-    """make retrains when train_code changes (Makefile: TRAIN_CODE), and only then."""
+    """make reruns training or the report when its step_code changes (Makefile's
+    $(DATA)/.stamps/<step>.code), and only then."""
     shutil.copytree(paths.SQL, sources / "sql")
     monkeypatch.setattr(paths, "SQL", sources / "sql")
-    fp.closure.cache_clear()
-    before = fp.train_code()
+
+    def codes() -> dict[str, str]:
+        fp.closure.cache_clear()
+        return {step: fp.step_code(step) for step in fp.STEPS}
+
+    before = codes()
     path = sources / source
-    edit = b"\n-- edited\n" if source.endswith(".sql") else b"\n# edited\n"
+    edit = {".sql": b"\n-- edited\n", ".html": b"\n{# edited #}\n"}.get(
+        path.suffix, b"\n# edited\n"
+    )
     path.write_bytes(path.read_bytes() + edit)
-    fp.closure.cache_clear()
-    assert (fp.train_code() != before) is retrains
+    after = codes()
+    assert {step for step in fp.STEPS if before[step] != after[step]} == steps
