@@ -563,10 +563,18 @@ def _outside(a: Span, b: Span) -> list[Span]:
 def extent_rows(
     fitted: FittedTree, X: pl.DataFrame, w: np.ndarray, runs: np.ndarray
 ) -> list[dict[str, Any]]:
+    """Leaf rows of a tree whose leaves answer only where their events are (_extent_rows)."""
+    return _extent_rows(fitted, X, w, runs)[0]
+
+
+def _extent_rows(
+    fitted: FittedTree, X: pl.DataFrame, w: np.ndarray, runs: np.ndarray
+) -> tuple[list[dict[str, Any]], Any]:
     """Leaf rows of a tree (trained on X, w; each event's run in ``runs``) whose leaves answer
     only where their events are (``node_extents``); elsewhere in a leaf's region the deepest
     ancestor whose events are there answers (the root: everywhere). Each row names the node
-    that answers it (``node``) and whether that is its leaf (``by_leaf``).
+    that answers it (``node``) and whether that is its leaf (``by_leaf``), with the events'
+    decision paths (CSC, events x nodes), so a caller need not walk the tree again.
 
     A leaf that no split on ct_s bounds below (or above) claims every earlier (later) hour of the
     day, though its events may all lie near its other edge; a leaf holds days of the week it has
@@ -615,7 +623,7 @@ def extent_rows(
                     rest.append((part, days - days_n))
             left = rest
             node = int(parent[node])
-    return rows
+    return rows, on_path
 
 
 def open_end_rows(
@@ -638,8 +646,8 @@ def _own_cells(
         one = {**anywhere, **dict.fromkeys(CATEGORICAL), "rule": "true", "std": None}
         every = np.ones(X.height, dtype=bool)
         return {0: one}, {0: every}, {0: every}
-    rows = dict(enumerate(extent_rows(tree, X, w, runs)))
-    on_path = tree.model.decision_path(tree.encode(X)).tocsc()
+    found, on_path = _extent_rows(tree, X, w, runs)
+    rows = dict(enumerate(found))
     nowhere = np.zeros(X.height, dtype=bool)  # an ancestor's part: no cell events of its own
     inside = {i: in_row(r, X) if r["by_leaf"] else nowhere for i, r in rows.items()}
     held = {i: on_path[:, r["node"]].toarray().ravel() > 0 for i, r in rows.items()}

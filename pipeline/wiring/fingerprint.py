@@ -91,15 +91,17 @@ def fingerprint(
 
 # make's whole-dataset steps: (root modules, the files their code reads as its own). The SQL is
 # every sql/*.sql (small files: an edit to one the step does not run reruns it, in seconds).
+def _sql() -> list[Path]:
+    return sorted(paths.SQL.glob("*.sql"))
+
+
+def _report_files() -> list[Path]:
+    return _sql() + sorted((paths.PACKAGE / "interfaces" / "report" / "templates").iterdir())
+
+
 STEPS: dict[str, tuple[tuple[str, ...], Callable[[], list[Path]]]] = {
-    "train": (("stages/train",), lambda: sorted(paths.SQL.glob("*.sql"))),
-    "report": (
-        ("interfaces/report/build",),
-        lambda: (
-            sorted(paths.SQL.glob("*.sql"))
-            + sorted((paths.PACKAGE / "interfaces" / "report" / "templates").iterdir())
-        ),
-    ),
+    "train": (("stages/train",), _sql),
+    "report": (("interfaces/report/build",), _report_files),
 }
 
 
