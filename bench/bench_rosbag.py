@@ -24,7 +24,7 @@ from common import best_of, machine
 from pipeline.core.paths import REPO, DataPaths
 from pipeline.formats.rosbag import load_config, read_bag
 from pipeline.model.datasets import load_recipe
-from pipeline.stages.bag import ingest_bag
+from pipeline.stages.ingest.bag import ingest_bag
 from pipeline.wiring.run import simulate_dataset
 
 

@@ -12,38 +12,38 @@ Files are chunked, zstd-compressed, indexed, with CRCs; written to a temporary n
 
 from __future__ import annotations
 
-import io
 import os
 import socket
-import struct
-import zlib
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-import lz4.frame
 import orjson
-import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.records import (
-    Attachment,
-    Channel,
-    Chunk,
-    DataEnd,
-    Header,
-    Message,
-    Metadata,
-    Schema,
-)
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Header, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 import pipeline
 from pipeline.core import paths
 from pipeline.core.errors import TraceError
+from pipeline.formats._mcap import MAX_INFLATE, Progress, describe_fault, records
 from pipeline.formats.foxglove import WELL_KNOWN
 from pipeline.model.clock import DEFAULT_ZONE, TimeZoneError, zone
+
+__all__ = [
+    "CHUNK_SIZE",
+    "LIBRARY",
+    "MAX_INFLATE",
+    "META_NAME",
+    "PROFILE",
+    "REQUIRED_TOPICS",
+    "TOPICS",
+    "WORLD_ATTACHMENT",
+    "TraceContents",
+    "TraceMeta",
+    "TraceWriter",
+    "read_trace",
+    "schema_text",
+]
 
 PROFILE = "sitcost"
 META_NAME = "sitcost.trace"
@@ -58,10 +58,6 @@ TOPICS: dict[str, str] = {
 REQUIRED_TOPICS = ("/nav/belief", "/nav/action", "/nav/observation", "/nav/situation")
 LIBRARY = f"sitcost {pipeline.__version__}"
 CHUNK_SIZE = 64 * 1024  # small chunks: a truncated file loses at most this much (uncompressed)
-# What one chunk may inflate to, unless the reader is told otherwise: 256 times the writer's
-# chunks (a message larger than a chunk gets a chunk of its own), far below what would hurt a
-# machine running two readers. A chunk claiming more is rejected before anything is allocated.
-MAX_INFLATE = 16 * 1024 * 1024
 
 
 def schema_text(name: str) -> bytes:
@@ -232,127 +228,7 @@ class TraceContents:
     note: str = ""  # damage that lost nothing (the summary after a whole data section)
 
 
-MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MAX_NS = 2**63 - 1  # log times are int64 ns in every table
-
-
-class RecordFault(Exception):
-    """A fault of the file found by a reader (this one, or the bag reader), already phrased for
-    a user."""
-
-
-class _Bounded:
-    """The file as the mcap reader sees it: a read past the end of the file is refused before
-    anything is allocated (a record or string claiming 1e18 bytes would otherwise be read into
-    one buffer of that size)."""
-
-    def __init__(self, stream: IO[bytes], size: int) -> None:
-        self._read = stream.read
-        self._size = size
-        self._left = size
-
-    @property
-    def offset(self) -> int:
-        return self._size - self._left
-
-    def read(self, n: int = -1) -> bytes:
-        if 0 <= n <= self._left:  # the reader calls this per field: keep the common path short
-            data = self._read(n)
-            self._left -= len(data)
-            return data
-        if n < 0:
-            return self.read(self._left)
-        raise RecordFault(
-            f"corrupt MCAP: a record at byte {self.offset} claims {n} bytes, "
-            f"past the end of the file ({self._left} left)"
-        )
-
-
-@dataclass
-class _Progress:
-    """How far reading got: what a salvaged file lost is told from this."""
-
-    data_end: bool = False  # the whole data section was read (damage only in the summary)
-    offset: int = 0  # byte offset where reading stopped
-
-
-def _records(stream: IO[bytes], max_inflate: int, progress: _Progress) -> Iterator[object]:
-    """The file's records in order, chunks broken up by chunk_records (CRCs checked)."""
-    size = os.fstat(stream.fileno()).st_size
-    bounded = _Bounded(stream, size)
-    reader = StreamReader(bounded, validate_crcs=True, emit_chunks=True)  # type: ignore[arg-type]
-    for rec in reader.records:
-        progress.offset = bounded.offset
-        if isinstance(rec, Chunk):
-            yield from chunk_records(rec, max_inflate, bounded.offset)
-        else:
-            if isinstance(rec, DataEnd):
-                progress.data_end = True
-            yield rec
-
-
-def chunk_records(
-    chunk: Chunk, max_inflate: int = MAX_INFLATE, offset: int = -1
-) -> Iterator[object]:
-    """The records of one chunk: messages as (channel id, log time, data) tuples.
-
-    The mcap reader parses every field through a stream object; ingest reads messages by the
-    million, so message records are unpacked here directly from the decompressed bytes (about
-    3x faster). Schemas and channels still go through the mcap record classes. A chunk that
-    claims to inflate past ``max_inflate`` bytes is refused before decompressing (the bag reader
-    calls this too, with the default cap). ``offset``: where the chunk ends, for messages.
-    """
-    where = f"the chunk ending at byte {offset}" if offset >= 0 else "a chunk"
-    if chunk.uncompressed_size > max_inflate:
-        raise RecordFault(
-            f"decompression bomb: {where} claims "
-            f"{chunk.uncompressed_size} bytes uncompressed, over the limit of {max_inflate} "
-            "(max_inflate)"
-        )
-    try:
-        if chunk.compression == "zstd":
-            data = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size
-            )
-        elif chunk.compression == "lz4":
-            data = lz4.frame.LZ4FrameDecompressor().decompress(
-                chunk.data, max_length=chunk.uncompressed_size
-            )
-        elif chunk.compression == "":
-            data = chunk.data
-        else:
-            raise RecordFault(f"unsupported chunk compression {chunk.compression!r}")
-    except (zstandard.ZstdError, RuntimeError) as exc:
-        raise RecordFault(
-            f"corrupt MCAP: {where} does not decompress "
-            f"({chunk.compression}: {' '.join(str(exc).split())})"
-        ) from exc
-    if len(data) != chunk.uncompressed_size:
-        raise RecordFault(
-            f"corrupt MCAP: {where} inflates to {len(data)} bytes, "
-            f"not the {chunk.uncompressed_size} it claims"
-        )
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise ValueError(
-            f"chunk crc expected {chunk.uncompressed_crc}, calculated {zlib.crc32(data)}"
-        )
-    pos, n = 0, len(data)
-    while pos < n:
-        op = data[pos]
-        (length,) = struct.unpack_from("<Q", data, pos + 1)
-        body, end = pos + 9, pos + 9 + length
-        if end > n:
-            raise ValueError("a record runs past the end of its chunk")
-        if op == 0x05:
-            if length < MESSAGE_HEAD.size:
-                raise ValueError("a message record in a chunk is shorter than its head")
-            ch, _, log_time, _ = MESSAGE_HEAD.unpack_from(data, body)
-            yield (ch, log_time, data[body + MESSAGE_HEAD.size : end])
-        elif op == 0x03:
-            yield Schema.read(ReadDataStream(io.BytesIO(data[body:end])))
-        elif op == 0x04:
-            yield Channel.read(ReadDataStream(io.BytesIO(data[body:end])))
-        pos = end
 
 
 def read_trace(
@@ -385,14 +261,20 @@ def read_trace(
     note = ""
     seen_any = False
     profile = ""
-    progress = _Progress()
+    progress = Progress()
     try:
         stream = open(path, "rb")  # noqa: SIM115
     except OSError as exc:
         raise TraceError(name, f"cannot open ({exc.strerror})") from exc
     with stream:
         try:
-            for rec in _records(stream, max_inflate, progress):
+            for rec in records(
+                stream,
+                max_inflate=max_inflate,
+                attachments=True,
+                data_crc=True,
+                progress=progress,
+            ):
                 seen_any = True
                 if isinstance(rec, Header):
                     profile = rec.profile
@@ -400,12 +282,8 @@ def read_trace(
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
                     channels[rec.id] = _check_channel(name, rec, schemas)
-                elif isinstance(rec, tuple | Message):
-                    ch, log_time, data = (
-                        (rec.channel_id, rec.log_time, rec.data)
-                        if isinstance(rec, Message)
-                        else rec
-                    )
+                elif isinstance(rec, tuple):
+                    ch, log_time, data = rec
                     if ch not in channels:
                         raise TraceError(name, f"message on undeclared channel {ch}")
                     topic = channels[ch][0]
@@ -492,26 +370,3 @@ def _check_channel(name: str, ch: Channel, schemas: dict[int, Schema]) -> tuple[
         got = "none" if sch is None else f"{sch.name!r} ({sch.encoding})"
         raise TraceError(name, f"channel {ch.topic} has schema {got}, expected {want!r}")
     return (ch.topic, want)
-
-
-def describe_fault(exc: BaseException) -> str:
-    """A reader failure as a user reads it: what is wrong with the file, on one line."""
-    name = type(exc).__name__
-    text = " ".join(str(exc).split()) or name
-    if isinstance(exc, RecordFault):
-        return text
-    if isinstance(exc, MemoryError):
-        return "corrupt MCAP: a record claims more memory than this machine has (MemoryError)"
-    if isinstance(exc, OverflowError):
-        return f"corrupt MCAP: a length or count in a record is out of range ({text})"
-    if isinstance(exc, UnicodeDecodeError):
-        return f"corrupt MCAP: a text field of a record is not UTF-8 ({exc.reason})"
-    if "RecordLengthLimit" in name:
-        return f"corrupt MCAP: a record is longer than allowed ({text})"
-    if "CRC" in name or "crc" in text.lower():
-        return f"CRC mismatch ({text})"
-    if isinstance(exc, EOFError | struct.error) or "EndOfFile" in name:
-        return "truncated: file ends inside a record"
-    if "InvalidMagic" in name:
-        return "not an MCAP file (bad magic)"
-    return f"corrupt MCAP ({name}: {text})"

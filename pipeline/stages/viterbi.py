@@ -25,7 +25,7 @@ import polars as pl
 from numba import njit
 
 from pipeline.core.errors import SchemaError
-from pipeline.formats.rosbag import EVIDENCE_MODES
+from pipeline.formats.rosbag.config import EVIDENCE_MODES
 from pipeline.model.pomdp import N_OBS, Model
 
 DEFAULT_THRESHOLD = 0.6  # a step is an end point when its most likely state has prob > this

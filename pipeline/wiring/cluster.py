@@ -67,8 +67,12 @@ OUTPUT_PACKAGES = (
 # The modules a trace task or a tree fit runs (not the CLI, reports or the grid testbed).
 TASK_MODULES = (
     "wiring/run",
-    "stages/ingest",
+    "stages/ingest/__init__",
+    "stages/ingest/common",
+    "stages/ingest/dispatch",
+    "stages/ingest/mcap_trace",
     "formats/trace",
+    "formats/_mcap",
     "core/tables",
     "core/manifest",
     "formats/catalog",

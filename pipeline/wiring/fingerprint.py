@@ -23,8 +23,10 @@ from pipeline.core import paths
 
 
 def module_file(module: str) -> Path:
-    """The source file of a module named by its path under pipeline/ ("stages/ingest")."""
-    return paths.PACKAGE / f"{module}.py"
+    """The source file of a module named by its path under pipeline/ ("stages/ingest"): its
+    ``.py`` file, or a package's ``__init__.py``."""
+    f = paths.PACKAGE / f"{module}.py"
+    return f if f.is_file() else paths.PACKAGE / module / "__init__.py"
 
 
 def _statements(body: list[ast.stmt]) -> Iterator[ast.AST]:

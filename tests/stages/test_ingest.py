@@ -363,7 +363,7 @@ def test_decompression_bomb_is_rejected_before_inflating(
     ("claim", "fault"),
     [
         (2**31, "bytes, past the end of the file"),  # read into one buffer before
-        (2**62, "a record is longer than allowed"),
+        (2**62, "bytes, past the end of the file"),
     ],
 )
 def test_a_huge_record_length_is_named_not_allocated(

@@ -46,9 +46,10 @@ def changed_by(path: Path) -> set[str]:
 @pytest.mark.parametrize(
     ("module", "stages"),
     [
-        ("stages/ingest", {"ingest"}),
-        ("stages/bag", {"ingest"}),
-        ("formats/rosbag", {"ingest", "viterbi", "traversals"}),  # stages.viterbi imports it
+        ("stages/ingest/mcap_trace", {"ingest"}),
+        ("stages/ingest/bag", {"ingest"}),
+        ("formats/rosbag/reader", {"ingest"}),
+        ("formats/rosbag/config", {"ingest", "viterbi", "traversals"}),  # stages.viterbi imports it
         ("stages/viterbi", {"viterbi", "traversals"}),
         ("stages/traversals", {"traversals"}),
         ("formats/catalog", {"ingest", "viterbi", "traversals"}),

@@ -1,4 +1,4 @@
-"""Stage 1, ingest: one MCAP trace -> steps, beliefs, truth and traces partitions.
+"""Ingest of the project's own MCAP traces: one trace -> steps, beliefs, truth and traces partitions.
 
 A trace that cannot be read is rejected with a one-line reason (rejects table); one that breaks
 off is salvaged up to the last step present on every channel and flagged as partial.
@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import re
-from datetime import datetime
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -20,10 +19,9 @@ import polars as pl
 import pyarrow as pa
 import yaml
 
-from pipeline.core import paths, tables
 from pipeline.core.atomic import write_atomic
 from pipeline.core.errors import SchemaError, TraceError, WorldSpecError
-from pipeline.core.manifest import Manifest, write_manifest
+from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats.catalog import noise_from_json
 from pipeline.formats.trace import (
@@ -38,8 +36,15 @@ from pipeline.formats.trace import (
 from pipeline.model import clock
 from pipeline.model.pomdp import ACTIONS, FEATURES
 from pipeline.model.world import parse_world
+from pipeline.stages.ingest.common import (
+    Landing,
+    clear,
+    display_path,
+    land,
+    reject,
+    trace_id,
+)
 
-STAGE = "ingest"
 GRID_ACTIONS = ("up", "down", "left", "right", "wait")
 _ACTION = {a: i for i, a in enumerate(ACTIONS + GRID_ACTIONS)}
 _FEATURE = {f: i for i, f in enumerate(FEATURES)}
@@ -51,14 +56,6 @@ WORLD_HASH = re.compile(r"[0-9a-f]{8,64}")
 # made one event weigh 1.4e6), not a robot that waited.
 MAX_STEP_GAP_S = 3600.0
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
-def trace_id(path: Path) -> str:
-    """A trace's id: its file name without the extension (a rosbag2 folder: its name), made safe
-    as a partition value and a file name (pipeline.core.paths.safe_trace_id); the traces table
-    keeps the file's own name."""
-    p = Path(path)
-    return paths.safe_trace_id(p.name if p.is_dir() else p.stem)
 
 
 def common_steps(contents: TraceContents) -> int:
@@ -199,35 +196,6 @@ def traces_row(
             "meta": [orjson.dumps(m.to_record(), option=orjson.OPT_SORT_KEYS).decode()],
         }
     )
-
-
-def display_path(path: Path, dp: DataPaths) -> str:
-    """How tables and messages name an input: relative to the data root when inside it (the same
-    data in two places gives the same tables), else absolute (the same input however it was
-    named: a relative path on one machine, an absolute one on a cluster's workers)."""
-    full = Path(path).resolve()
-    try:
-        return str(full.relative_to(dp.root.resolve()))
-    except ValueError:
-        return str(full)
-
-
-def reject_row(path: Path | str, stage: str, reason: str, partial: bool) -> pl.DataFrame:
-    return pl.DataFrame(
-        {"file": [str(path)], "stage": [stage], "reason": [reason], "partial": [partial]}
-    )
-
-
-def _clear(dp: DataPaths, trace: str) -> None:
-    for name, folder in (
-        ("steps", dp.steps),
-        ("beliefs", dp.beliefs),
-        ("truth", dp.truth),
-        ("traces", dp.traces),
-        ("rejects", dp.rejects),
-    ):
-        del name
-        tables.remove_partition(folder, trace)
 
 
 @cache
@@ -421,56 +389,34 @@ def _check_noise(contents: TraceContents) -> None:
         raise TraceError(contents.label, f"metadata sitcost.trace: {exc.fault}") from exc
 
 
-def ingest_trace(path: Path, dp: DataPaths, max_inflate: int = MAX_INFLATE) -> Manifest:
-    """Ingest one MCAP file into the dataset at dp; never raises for bad input.
+def ingest_mcap(path: Path, dp: DataPaths, max_inflate: int = MAX_INFLATE) -> Manifest:
+    """Ingest one MCAP trace into the dataset at dp; never raises for bad input.
 
     ``max_inflate``: bytes one compressed chunk may inflate to (a larger claim is rejected)."""
-    # ROS 2 bags (rosbag2 folders, MCAP files of profile ros2) have their own reader
-    from pipeline.formats.rosbag import is_bag
-
-    if is_bag(path):
-        from pipeline.stages.bag import ingest_bag
-
-        return ingest_bag(path, dp)
     trace = trace_id(path)
     shown = display_path(path, dp)
-    _clear(dp, trace)
+    clear(dp, trace)
     try:
         contents = read_trace(path, label=shown, max_inflate=max_inflate)
         n, steps, beliefs, truth = build_tables(contents)
         _check_noise(contents)
         world_hash, world_text = checked_world(contents)
     except (TraceError, SchemaError) as exc:
-        tables.write_partition(
-            "rejects", dp.rejects, trace, reject_row(shown, STAGE, _one_line(exc), False)
-        )
-        return write_and_return(dp, Manifest(STAGE, trace, "rejected", _one_line(exc)))
+        return reject(dp, trace, shown, exc)
     if world_text is not None:
         store_world(dp, world_hash, world_text, contents.meta.kind)
-    tables.write_partition("steps", dp.steps, trace, steps)
-    tables.write_partition("beliefs", dp.beliefs, trace, beliefs)
-    if truth is not None:
-        tables.write_partition("truth", dp.truth, trace, truth)
-    tables.write_partition(
-        "traces", dp.traces, trace, traces_row(contents, n, truth is not None, world_hash)
-    )
-    status = "ok"
-    if contents.partial:
-        status = "partial"
-        tables.write_partition(
-            "rejects",
-            dp.rejects,
-            trace,
-            reject_row(shown, STAGE, f"{shown}: {_lost(contents, n)}; {contents.partial}", True),
-        )
-    return write_and_return(
+    lost = f"{shown}: {_lost(contents, n)}; {contents.partial}" if contents.partial else None
+    return land(
         dp,
-        Manifest(
-            STAGE,
-            trace,
-            status,
+        trace,
+        shown,
+        Landing(
+            steps,
+            beliefs,
+            truth,
+            traces_row(contents, n, truth is not None, world_hash),
+            lost,
             contents.partial or contents.note,
-            {"steps": n, "beliefs": beliefs.height},
         ),
     )
 
@@ -481,17 +427,3 @@ def _lost(contents: TraceContents, n: int) -> str:
     if claimed.isdigit() and int(claimed) >= n:
         return f"salvaged {n} of {int(claimed)} steps (lost {int(claimed) - n})"
     return f"salvaged {n} steps (the rest of the file is lost)"
-
-
-def write_and_return(dp: DataPaths, m: Manifest) -> Manifest:
-    write_manifest(dp, m)
-    return m
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())
-
-
-def start_datetime(start_ns: int, tz: str = clock.DEFAULT_ZONE) -> datetime:
-    """The naive local wall-clock time in zone ``tz`` of a trace's step 0 (Unix UTC ns)."""
-    return clock.local_datetime(start_ns, tz)

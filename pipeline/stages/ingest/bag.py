@@ -1,4 +1,4 @@
-"""Stage 1 for ROS 2 bags: one Nav2 bag -> the same steps, beliefs, truth and traces partitions
+"""Ingest of ROS 2 bags: one Nav2 bag -> the same steps, beliefs, truth and traces partitions
 that native traces give, so that every later stage runs unchanged.
 
 - Steps are AMCL's updates (particle clouds, else ``/amcl_pose``), at their header stamps (UTC).
@@ -22,12 +22,13 @@ jump; anything that cannot be read is rejected with a one-line reason.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import orjson
 import polars as pl
 import pyarrow as pa
 
-from pipeline.core import tables
 from pipeline.core.atomic import write_atomic
 from pipeline.core.errors import SchemaError, SitcostError, TraceError
 from pipeline.core.manifest import Manifest
@@ -37,8 +38,8 @@ from pipeline.model import clock
 from pipeline.model.pomdp import FORWARD, LEFT, RIGHT, STOP, Model, compile_world
 from pipeline.model.poses import geometry, nearest_heading, state_pose, states_of, wrap
 from pipeline.model.world import Noise, World, load_world
+from pipeline.stages.ingest.common import Landing, clear, display_path, land, reject, trace_id
 
-STAGE = "ingest"
 BELIEF_FLOOR = 1e-4  # the logging contract of native traces (simulate.sparse_belief)
 MOVING_M_S = 0.05  # commanded speeds above this count as moving
 MIN_MOVE_M = 0.1  # soft actions: a step that translates less is not a forward move
@@ -411,40 +412,44 @@ def bag_tables(
     return steps, beliefs, truth, info, cut
 
 
-def ingest_bag(path: object, dp: DataPaths) -> Manifest:
+def ingest_bag(path: Path, dp: DataPaths) -> Manifest:
     """Ingest one bag (rosbag2 folder or bare ROS 2 MCAP) into the dataset at dp; never raises
     for bad input (the reason goes to the rejects table)."""
-    from pathlib import Path
-
-    from pipeline.stages.ingest import (
-        _clear,
-        _one_line,
-        display_path,
-        reject_row,
-        trace_id,
-        write_and_return,
-    )
-
-    path = Path(str(path))
+    path = Path(path)
     trace = trace_id(path)
     shown = display_path(path, dp)
-    _clear(dp, trace)
+    clear(dp, trace)
     try:
         cfg = load_config(dp.root)
         contents = read_bag(path, cfg, label=shown)
         world = bag_world(contents, cfg)
         steps, beliefs, truth, info, cut = bag_tables(contents, cfg, world)
     except (TraceError, SchemaError) as exc:
-        tables.write_partition(
-            "rejects", dp.rejects, trace, reject_row(shown, STAGE, _one_line(exc), False)
-        )
-        return write_and_return(dp, Manifest(STAGE, trace, "rejected", _one_line(exc)))
+        return reject(dp, trace, shown, exc)
     partial = "; ".join(p for p in (contents.partial, cut) if p) or None
     model = info["model"]
     assert isinstance(model, Model)
     world_file = dp.worlds / f"{world.hash}.yaml"
     if not world_file.exists():
         write_atomic(world_file, world.source.encode())
+    row = traces_row(path, shown, contents, cfg, world, model, steps.height, truth, info, partial)
+    lost = f"{shown}: salvaged {steps.height} steps; {partial}" if partial else None
+    return land(dp, trace, shown, Landing(steps, beliefs, truth, row, lost, partial or ""))
+
+
+def traces_row(
+    path: Path,
+    shown: str,
+    contents: BagContents,
+    cfg: BagConfig,
+    world: World,
+    model: Model,
+    n: int,
+    truth: pl.DataFrame | None,
+    info: dict[str, object],
+    partial: str | None,
+) -> pl.DataFrame:
+    """The bag's row of the traces table (its meta: the bag's custom data and how it was read)."""
     noise = {
         "sensor_false": model.noise.sensor_false,
         "advance": list(model.noise.advance),
@@ -463,7 +468,7 @@ def ingest_bag(path: object, dp: DataPaths) -> Manifest:
         "evidence": cfg.evidence,
     }
     seed = contents.custom.get("sitcost.seed", "0")
-    row = pl.DataFrame(
+    return pl.DataFrame(
         {
             "file": [shown],
             "kind": ["robot"],
@@ -472,31 +477,11 @@ def ingest_bag(path: object, dp: DataPaths) -> Manifest:
             "model_hash": [model.hash],
             "seed": [int(seed) if seed.isdigit() else 0],
             "start_ns": [info["start_ns"]],
-            "n_steps": [steps.height],
+            "n_steps": [n],
             "partial": [partial is not None],
             "partial_reason": [partial or ""],
             "has_truth": [truth is not None],
             "noise": [orjson.dumps(noise, option=orjson.OPT_SORT_KEYS).decode()],
             "meta": [orjson.dumps(meta, option=orjson.OPT_SORT_KEYS).decode()],
         }
-    )
-    tables.write_partition("steps", dp.steps, trace, steps)
-    tables.write_partition("beliefs", dp.beliefs, trace, beliefs)
-    if truth is not None:
-        tables.write_partition("truth", dp.truth, trace, truth)
-    tables.write_partition("traces", dp.traces, trace, row)
-    status = "ok"
-    if partial:
-        status = "partial"
-        tables.write_partition(
-            "rejects",
-            dp.rejects,
-            trace,
-            reject_row(shown, STAGE, f"{shown}: salvaged {steps.height} steps; {partial}", True),
-        )
-    return write_and_return(
-        dp,
-        Manifest(
-            STAGE, trace, status, partial or "", {"steps": steps.height, "beliefs": beliefs.height}
-        ),
     )
