@@ -28,6 +28,16 @@ class TraceError(SitcostError):
         super().__init__(f"{self.path}: {fault}")
 
 
+class YamlError(SitcostError):
+    """A YAML file or text is refused: too large, too deep, too many nodes once its aliases are
+    expanded, aliases where none are allowed, not UTF-8 text, or not valid YAML."""
+
+    def __init__(self, path: object, fault: str) -> None:
+        self.path = str(path)
+        self.fault = fault
+        super().__init__(f"{self.path}: {fault}")
+
+
 class SchemaError(SitcostError):
     """A table or message does not match its declared schema."""
 

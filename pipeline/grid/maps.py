@@ -11,11 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 from pipeline.core import paths
-from pipeline.core.errors import GridMapError
+from pipeline.core.errors import GridMapError, YamlError
+from pipeline.core.yamlsafe import read_yaml
 
 SCALED_MAPS = paths.SHARED_DATA / "movingai" / "scaled-maps.yaml"
 MOVINGAI_MAPS = paths.SHARED_DATA / "movingai" / "maps"
@@ -113,13 +113,9 @@ def parse_rows(
 def load_scaled_maps(path: Path = SCALED_MAPS) -> dict[str, GridMap]:
     """Maps from a YAML mapping ``name -> rows of '.' (free) and '#' (blocked)``, in file order."""
     try:
-        # the C loader when built: the pure-Python one dominates the load time of the 141 maps
-        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-        doc = yaml.load(path.read_text(encoding="utf-8"), Loader=loader)
-    except OSError as exc:
-        raise GridMapError(f"{path}: cannot read map file ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise GridMapError(f"{path}: not valid YAML ({exc})") from exc
+        doc = read_yaml(path)
+    except YamlError as exc:
+        raise GridMapError(str(exc)) from exc
     if not isinstance(doc, dict) or not doc:
         raise GridMapError(f"{path}: expected a non-empty mapping from map name to rows")
     maps: dict[str, GridMap] = {}

@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from pipeline.core import paths
-from pipeline.core.errors import RecipeError
+from pipeline.core.errors import RecipeError, YamlError
+from pipeline.core.yamlsafe import load_yaml
 
 KEYS = {
     "name",
@@ -103,9 +103,9 @@ def load_recipe(name_or_path: str | Path) -> Recipe:
 def parse_recipe(text: str, origin: str = "<recipe>", base: Path | None = None) -> Recipe:
     """Parse and check a recipe's YAML text; a relative world path is taken from ``base``."""
     try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise RecipeError(f"{origin}: not valid YAML ({exc})") from exc
+        raw = load_yaml(text, origin)
+    except YamlError as exc:
+        raise RecipeError(str(exc)) from exc
     if not isinstance(raw, dict):
         raise RecipeError(f"{origin}: top level must be a mapping")
     unknown = sorted(set(raw) - KEYS)

@@ -46,7 +46,8 @@ import numpy as np
 import orjson
 import yaml
 
-from pipeline.core.errors import SiteFileError, WorldSpecError
+from pipeline.core.errors import SiteFileError, WorldSpecError, YamlError
+from pipeline.core.yamlsafe import read_yaml
 from pipeline.model.world import ARC_TYPES, MIN_ARC_M, Node, World, arc_cells, parse_world
 
 SAME_PLACE_M = 1e-6  # nodes at the same place to this precision are one place
@@ -286,11 +287,9 @@ def read_map(path: Path) -> SiteMap:
     """
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise SiteFileError(f"{path}: cannot read the map ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise SiteFileError(f"{path}: not valid YAML ({exc})") from exc
+        raw = read_yaml(path)
+    except YamlError as exc:
+        raise SiteFileError(str(exc)) from exc
     if not isinstance(raw, dict):
         raise SiteFileError(f"{path}: a map YAML must be a mapping")
     for key in ("image", "resolution", "origin"):
@@ -675,11 +674,9 @@ def import_site(
     extra: dict[str, Any] | None = None
     if extra_path is not None:
         try:
-            extra = yaml.safe_load(Path(extra_path).read_text()) or {}
-        except OSError as exc:
-            raise SiteFileError(f"{extra_path}: cannot read ({exc.strerror})") from exc
-        except yaml.YAMLError as exc:
-            raise SiteFileError(f"{extra_path}: not valid YAML ({exc})") from exc
+            extra = read_yaml(extra_path) or {}
+        except YamlError as exc:
+            raise SiteFileError(str(exc)) from exc
         if not isinstance(extra, dict):
             raise SiteFileError(f"{extra_path}: must be a mapping")
     origin = str(extra_path) if extra_path is not None else "<extra>"

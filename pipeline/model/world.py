@@ -19,16 +19,15 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-import yaml
 
 from pipeline.core import paths
-from pipeline.core.errors import WorldSpecError
+from pipeline.core.errors import WorldSpecError, YamlError
+from pipeline.core.yamlsafe import load_yaml
 from pipeline.model.clock import DEFAULT_ZONE, TimeZoneError, zone
 
 ARC_TYPES = ("corridor", "door", "lobby", "room")
 MIN_ARC_M = 1e-3  # an imported arc shorter than this is a zero-length edge
 MIN_ANGLE_DEG = 1.0  # arcs leaving a node must differ in direction by about this much
-_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's is ~10x faster
 DAYS = ("mon", "tue", "wed", "thu", "fri", "sat", "sun")
 
 
@@ -265,9 +264,9 @@ def _days(raw: Any, where: str) -> tuple[int, ...]:
 def parse_world(text: str, origin: str = "<world>") -> World:
     """Parse and validate a world spec from its YAML text; ``origin`` names it in errors."""
     try:
-        raw = yaml.load(text, Loader=_LOADER)  # a safe loader (the C one where libyaml is built)
-    except yaml.YAMLError as exc:
-        raise WorldSpecError(f"{origin}: not valid YAML ({exc})") from exc
+        raw = load_yaml(text, origin)
+    except YamlError as exc:
+        raise WorldSpecError(str(exc)) from exc
     if not isinstance(raw, dict):
         raise WorldSpecError(f"{origin}: top level must be a mapping")
     try:

@@ -450,7 +450,8 @@ def bag_messages(
     out.sort(key=lambda r: (r[0], r[1]))
     custom = {
         "sitcost.trace": sim.run.trace,
-        "sitcost.world": sim.run.world,
+        # a log names its world, never a path to open: a world read from a file by its hash
+        "sitcost.world": world.hash if Path(sim.run.world).suffix else sim.run.world,
         "sitcost.world_hash": world.hash,
         "sitcost.seed": str(sim.run.seed),
         "sitcost.timezone": tz,

@@ -265,6 +265,7 @@ def process_traces_on_cluster(
     # the data root relative to the root, so this changes no output for the usual layout.
     dp = DataPaths(dp.root.absolute())
     todo = [f.absolute() for f in todo]
+    settings = run.for_dataset(settings, dp)
     # the lock is held here, by the client: workers write only the traces it submits
     with data_lock(dp.root, "sitcost process --scheduler"), dask_client(scheduler) as client:
         gone = run.prune_vanished(dp)

@@ -15,7 +15,7 @@ import stat
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,7 +34,7 @@ from pipeline.core.workers import parallel_map
 from pipeline.formats import compact
 from pipeline.formats.catalog import stored_world, trace_model, trace_row, trace_zone
 from pipeline.formats.db import PARTITIONED
-from pipeline.formats.rosbag import DEFAULT_CONFIG
+from pipeline.formats.rosbag import DEFAULT_CONFIG, config_key
 from pipeline.formats.trace import MAX_INFLATE
 from pipeline.model.datasets import Recipe, RunSpec, runs
 from pipeline.stages.ingest import display_path, ingest_trace, reject_row, trace_id
@@ -64,11 +64,13 @@ class Settings:
     # would settle them are in the part that was lost (measured: 14 of 202 such events differ
     # from the whole trace's; with 30 steps dropped, 2 do)
     partial_tail: int = 30
+    bag_config: str = ""  # the data root's own rosbag.yaml (rosbag.config_key); "" for none
 
     def key(self, stage: str) -> str:
         """The stage's code fingerprint, settings and the schemas of what it writes."""
+        bags = f"/bags={self.bag_config}" if self.bag_config else ""
         own = {
-            "ingest": (f"{self.max_inflate}", ("steps", "beliefs", "truth", "traces")),
+            "ingest": (f"{self.max_inflate}{bags}", ("steps", "beliefs", "truth", "traces")),
             "viterbi": (f"{self.threshold!r}", ("viterbi",)),
             "traversals": (f"{self.blame.value}/{self.partial_tail}", ("events",)),
         }[stage]
@@ -235,6 +237,12 @@ def settled_events(events: pl.DataFrame, n_steps: int, tail: int) -> pl.DataFram
     return kept.with_columns(pl.int_range(pl.len()).cast(events["event"].dtype).alias("event"))
 
 
+def for_dataset(settings: Settings, dp: DataPaths) -> Settings:
+    """The settings with the data root's own bag config in the ingest key (a changed
+    rosbag.yaml, such as the world a reject asked for, makes every trace ingest again)."""
+    return replace(settings, bag_config=config_key(dp.root))
+
+
 def process_trace(
     dp: DataPaths, file: Path, settings: Settings, force: bool = False
 ) -> list[Manifest]:
@@ -300,8 +308,8 @@ def index_row(
     the trace is no fixed point (the next run must check it the slow way): a run that raised,
     a rejection with no key (a vanished input), a world missing or altered."""
     trace = trace_id(file)
-    if any(m.stage not in STAGES for m in ran) or file.is_dir():
-        return None  # (a rosbag2 folder's key lists its files: left to the slow path)
+    if any(m.stage not in STAGES for m in ran):
+        return None
     raw_key = file_key(file)
     ms = [read_manifest(dp, s, trace) for s in STAGES]
     first = ms[0]
@@ -358,18 +366,19 @@ def _worker(args: Work) -> Result:
 
 
 def raw_files(raw: Path) -> list[str]:
-    """The inputs of a raw folder, sorted: its .mcap files and its rosbag2 folders (a folder
-    holding metadata.yaml), as path strings, by os.scandir: an entry's type without a stat per
-    file, the names sorted as strings (siblings sort as their names do), no Path per file
-    (100,000 cost seconds)."""
+    """The inputs of a raw folder, sorted: its .mcap files, its folders (rosbag2 folders, and
+    any other folder: ingest says why it is not one) and its .db3 files (rosbag2's SQLite
+    storage, which ingest names), as path strings, by os.scandir: an entry's type without a stat
+    per file, the names sorted as strings (siblings sort as their names do), no Path per file
+    (100,000 cost seconds). Hidden entries are not inputs."""
     if not raw.is_dir():
         return []
     names = []
     with os.scandir(raw) as it:
         for e in it:
             n = e.name
-            mcap = n.endswith(".mcap") and len(n) > 5  # = Path(n).suffix == ".mcap"
-            if (mcap and e.is_file()) or os.path.isfile(os.path.join(e.path, "metadata.yaml")):
+            log = (n.endswith(".mcap") and len(n) > 5) or (n.endswith(".db3") and len(n) > 4)
+            if (log and e.is_file()) or (e.is_dir() and not n.startswith(".")):
                 names.append(n)
     folder = os.path.join(raw, "")
     return [folder + n for n in sorted(names)]
@@ -486,6 +495,7 @@ def process_traces(
     Holds the data root's lock (a concurrent run waits); first drops the tables of traces whose
     input file is gone. UsageError when two files give one trace id."""
     out: list[Manifest] = []
+    settings = for_dataset(settings, dp)
     with data_lock(dp.root, "sitcost process"):
         listing = _listing(files)  # stat once the lock is held: a waiting run sees changes
         todo = listing[0]
@@ -535,11 +545,13 @@ def check_index(
     redo: set[Path] = set()
     check = index.Checker(dp)
     for f, t, st, raw in zip(files, ids, sts, _abspaths(files), strict=True):
-        if st is None or stat.S_ISDIR(st.st_mode):  # gone since it was listed: process_trace
-            rows.pop(t, None)  # says so; a rosbag2 folder: no row (index_row)
+        if st is None:  # gone since it was listed: process_trace says so
+            rows.pop(t, None)
             stale.append(Path(f))
             continue
-        raw_key = f"{st.st_size}:{st.st_mtime_ns}"  # = file_key(f)
+        raw_key = (  # = file_key(f); a rosbag2 folder's lists its files
+            file_key(Path(f)) if stat.S_ISDIR(st.st_mode) else f"{st.st_size}:{st.st_mtime_ns}"
+        )
         got = check.verdict(rows.get(t), raw, raw_key, keys)
         if got != index.FRESH:
             rows.pop(t, None)

@@ -233,6 +233,7 @@ def test_odometry_read_at_fixed_offsets_matches_the_library(tmp_path: Path) -> N
             st = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
             want.append((st, m.pose.pose.position.x, m.twist.twist.linear.x))
     want.sort(key=lambda w: w[0])
+    want = [w for i, w in enumerate(want) if i == 0 or w[0] != want[i - 1][0]]  # a stamp once
     assert np.array_equal(got.odom.stamp, [w[0] for w in want])
     assert np.array_equal(got.odom.cols["x"], [w[1] for w in want])
     assert np.array_equal(got.odom.cols["vx"], [w[2] for w in want])

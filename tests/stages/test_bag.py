@@ -84,8 +84,10 @@ def test_local_time_comes_out_right_across_a_dst_change(tmp_path: Path) -> None:
     # 00:59:50 UTC to 01:00:02 UTC is at 01:59:50 and then 03:00:02 local.
     world = _dst_world(tmp_path)
     bag = straight_run(t0=T0 + 3590 * S, n=21, dt_s=0.6)
-    bag.custom = {"sitcost.world": str(world)}
+    bag.custom = {"sitcost.world": "dst"}  # a log names its world; the config says where
     dp = DataPaths(tmp_path / "data")
+    dp.root.mkdir(parents=True)
+    (dp.root / "rosbag.yaml").write_text(f"world: {world}\n")
     path = bag.write_rosbag2(dp.raw / "dst")
     m = ingest_trace(path, dp)
     assert m.status == "ok", m.reason
@@ -225,6 +227,9 @@ def _processed(tmp_path: Path, runs: list[RunSpec]) -> DataPaths:
     dp = DataPaths(tmp_path / "data")
     for r in runs:
         simulate_bag(r, dp.raw, r.output)
+    worlds = {r.world for r in runs if Path(r.world).suffix}  # a bag names no path: the config
+    if worlds:
+        (dp.root / "rosbag.yaml").write_text(f"world: {worlds.pop()}\n")
     ran = process_traces(dp, raw_files(dp.raw), Settings(), jobs=1, progress=False)
     assert {m.status for m in ran} == {"ok"}, [m.reason for m in ran if m.status != "ok"]
     return dp

@@ -259,7 +259,8 @@ def test_the_raw_listing(tmp_path: Path) -> None:
     listed = run.raw_files(raw)
     got = [Path(p) for p in listed]
     assert all(isinstance(p, str) for p in listed) and got == sorted(got)
-    assert [p.name for p in got] == ["..mcap", "b.mcap", "bag.v2", "dir.mcap"]
+    # every folder is an input: a rosbag2 folder, or one whose reject says why it is not
+    assert [p.name for p in got] == ["..mcap", "b.mcap", "bag.v2", "d.mcap", "dir.mcap", "plain"]
     # one stat each gives the ids trace_id gives: a folder's is its name, a file's its stem
     names, ids, sts = run._listing([*got, raw / "gone.v1.mcap", str(got[1])])
     files = [Path(f) for f in names]
@@ -268,6 +269,6 @@ def test_the_raw_listing(tmp_path: Path) -> None:
     odd = [*names, "raw/a.mcap", "raw/../b/c.mcap", "x.mcap", "raw/.", "raw/..", "raw/", "/x"]
     assert list(run._abspaths(odd)) == [os.path.abspath(f) for f in odd]
     assert ids == [trace_id(f) for f in files]
-    assert ids[1:] == ["b", "bag.v2", "dir.mcap", "gone.v1"]
-    assert [st is None for st in sts] == [False] * 4 + [True]
+    assert ids[1:] == ["b", "bag.v2", "d.mcap", "dir.mcap", "gone.v1", "plain"]
+    assert [st is None for st in sts] == [False] * 5 + [True, False]
     assert run.raw_files(tmp_path / "none") == []

@@ -10,18 +10,13 @@ from pipeline.formats.rosbag.config import (
     GOAL_ROLES,
     ROLE_TYPES,
     BagConfig,
+    config_key,
     load_config,
     parse_config,
 )
+from pipeline.formats.rosbag.contents import BagContents, Clouds, Series
 from pipeline.formats.rosbag.discovery import PROFILE, bag_files, is_bag
-from pipeline.formats.rosbag.reader import (
-    MIN_UTC_NS,
-    BagContents,
-    Clouds,
-    Series,
-    needed,
-    read_bag,
-)
+from pipeline.formats.rosbag.reader import MIN_UTC_NS, needed, read_bag
 from pipeline.formats.rosbag.typestore import (
     COMPUTE_ROUTE_EVENT,
     EXTRA_MSGS,
@@ -60,6 +55,7 @@ __all__ = [
     "Series",
     "bag_files",
     "bag_typestore",
+    "config_key",
     "is_bag",
     "load_config",
     "msgdef_text",

@@ -66,6 +66,21 @@ def yaw_of(qx: Any, qy: Any, qz: Any, qw: Any) -> Any:
     return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
+def checked_yaw(qx: float, qy: float, qz: float, qw: float) -> float:
+    """Yaw (rad) of one quaternion; NaN where it is zero or not finite (no orientation)."""
+    n = qx * qx + qy * qy + qz * qz + qw * qw
+    if not 1e-12 < n < math.inf:
+        return math.nan
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def checked_yaws(q: np.ndarray) -> np.ndarray:
+    """Yaw (rad) of quaternions (n, 4) as x, y, z, w; NaN where one is zero or not finite."""
+    n = (q * q).sum(axis=1)
+    yaw = yaw_of(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+    return np.where((n > 1e-12) & np.isfinite(n), yaw, np.nan)
+
+
 def particle_array(data: bytes) -> tuple[int, str, np.ndarray]:
     """A ParticleCloud message as (stamp ns, frame id, (n, 8) float64 array of x, y, z, qx, qy,
     qz, qw, weight): one NumPy view of the CDR payload, no per-particle work."""

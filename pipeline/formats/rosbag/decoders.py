@@ -14,7 +14,7 @@ from mcap.records import Channel, Schema
 from rosbags.typesys.store import Typestore
 
 from pipeline.core.errors import TraceError
-from pipeline.formats.rosbag.cdr import D1, D7, I2, Cdr, particle_array, yaw_of
+from pipeline.formats.rosbag.cdr import D1, D7, I2, Cdr, checked_yaw, particle_array
 from pipeline.formats.rosbag.config import ROLE_TYPES, BagConfig
 from pipeline.formats.rosbag.typestore import has_particles, is_reference_layout
 
@@ -82,14 +82,28 @@ def _later(fn: Decoder) -> Decoder:
 
 
 def _cloud(c: _Ctx) -> Decoder:
+    cap = c.cfg.max_particles
+
+    def capped(n: int, about: str = "") -> None:
+        if n > cap:
+            raise TraceError(
+                c.label,
+                f"{c.topic}: a cloud of {about}{n} particles, over the cap max_particles = "
+                f"{cap} ({c.cfg.origin})",
+            )
+
     def fast(data: bytes, log_time: int, out: Collect) -> None:
+        capped((len(data) - 64) // 64, "about ")  # before anything is decoded
         stamp, frame, arr = particle_array(data)
+        capped(arr.shape[0])
         c.frame_ok(frame, c.cfg.map_frame, "header")
         out.rows[c.role].append((stamp, arr.shape[0]))
         out.cloud_arrays.append(arr)
 
     def lib(data: bytes, log_time: int, out: Collect) -> None:
+        capped((len(data) - 64) // 64, "about ")
         m = c.des(data)
+        capped(len(m.particles))
         c.frame_ok(m.header.frame_id, c.cfg.map_frame, "header")
         arr = np.array(
             [(*_xyz(p.pose.position), *_quat(p.pose.orientation), p.weight) for p in m.particles],
@@ -118,7 +132,7 @@ def _pose(c: _Ctx) -> Decoder:
             cov = tuple(float(v) for v in m.pose.covariance) if with_cov else ()
         c.frame_ok(frame, c.cfg.map_frame, "header")
         last: Any = cov if with_cov else -1  # a goal pose names no graph node
-        out.rows[c.role].append((stamp, p[0], p[1], float(yaw_of(*p[3:7])), last))
+        out.rows[c.role].append((stamp, p[0], p[1], checked_yaw(*p[3:7]), last))
 
     return pose
 
@@ -134,7 +148,7 @@ def _odom(c: _Ctx) -> Decoder:
             p = D7.unpack_from(data, same[3])
             vx = D1.unpack_from(data, same[4])[0]
             out.rows[c.role].append(
-                (sec * 1_000_000_000 + nsec, p[0], p[1], float(yaw_of(*p[3:7])), vx)
+                (sec * 1_000_000_000 + nsec, p[0], p[1], checked_yaw(*p[3:7]), vx)
             )
             return
         if c.fast:
@@ -161,7 +175,7 @@ def _odom(c: _Ctx) -> Decoder:
             raise TraceError(
                 c.label, f"{c.topic}: child frame {child!r}, expected one of {c.cfg.base_frames}"
             )
-        out.rows[c.role].append((stamp, p[0], p[1], float(yaw_of(*p[3:7])), tw[0]))
+        out.rows[c.role].append((stamp, p[0], p[1], checked_yaw(*p[3:7]), tw[0]))
 
     return odom
 
@@ -178,14 +192,14 @@ def _tf(c: _Ctx) -> Decoder:
                 child = cur.string()
                 t = cur.f8s(7)
                 if parent == odom_frame and child in base:
-                    out.rows[c.role].append((stamp, t[0], t[1], float(yaw_of(*t[3:7])), 0.0))
+                    out.rows[c.role].append((stamp, t[0], t[1], checked_yaw(*t[3:7]), 0.0))
             return
         m = c.des(data)
         for tr in m.transforms:
             if tr.header.frame_id == odom_frame and tr.child_frame_id in base:
                 q = _quat(tr.transform.rotation)
                 x, y, _ = _xyz(tr.transform.translation)
-                out.rows[c.role].append((_stamp(tr.header), x, y, float(yaw_of(*q)), 0.0))
+                out.rows[c.role].append((_stamp(tr.header), x, y, checked_yaw(*q), 0.0))
 
     return tf
 
@@ -232,7 +246,7 @@ def _action_goal(c: _Ctx) -> Decoder:
                     ps = g.goal if by_node else g.pose
                     c.frame_ok(ps.header.frame_id, c.cfg.map_frame, "goal pose")
                     x, y, _ = _xyz(ps.pose.position)
-                    yaw = float(yaw_of(*_quat(ps.pose.orientation)))
+                    yaw = checked_yaw(*_quat(ps.pose.orientation))
                 out.rows[c.role].append((stamp, x, y, yaw, node, key, True))
         else:
             for res in m.response:

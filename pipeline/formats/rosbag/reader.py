@@ -10,69 +10,22 @@ yields its readable prefix with the reason it stopped.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-import yaml
 from mcap.records import Channel, Header, Metadata, Schema
 
-from pipeline.core.errors import TraceError
+from pipeline.core.errors import TraceError, YamlError
+from pipeline.core.yamlsafe import load_yaml
 from pipeline.formats._mcap import Progress, describe_fault, records
-from pipeline.formats.rosbag.cdr import yaw_of
-from pipeline.formats.rosbag.config import ACTION_ROLES, GOAL_ROLES, ROLE_TYPES, BagConfig
+from pipeline.formats.rosbag.config import ACTION_ROLES, ROLE_TYPES, BagConfig
+from pipeline.formats.rosbag.contents import BagContents, build_contents
 from pipeline.formats.rosbag.decoders import Collect, Decoder, channel_decoder
 from pipeline.formats.rosbag.discovery import PROFILE, bag_files
 from pipeline.formats.rosbag.typestore import channel_store
 
 # Stamps before 2001-09-09 (1e9 s) are not UTC: a bag recorded in simulated time.
 MIN_UTC_NS = 1_000_000_000 * 1_000_000_000
-
-
-@dataclass
-class Series:
-    """Timed samples of one role: ``stamp`` (n,) int64 UTC ns (header stamps) and columns."""
-
-    stamp: np.ndarray
-    cols: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.stamp.size)
-
-
-@dataclass
-class Clouds:
-    """Particle clouds: per message ``stamp`` (n,) and ``offsets`` (n + 1,) into the particle
-    arrays ``x``, ``y``, ``yaw`` (rad) and ``weight``, each (m,) float64."""
-
-    stamp: np.ndarray
-    offsets: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    yaw: np.ndarray
-    weight: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.stamp.size)
-
-
-@dataclass
-class BagContents:
-    """Everything ingest uses from one bag."""
-
-    path: Path
-    label: str
-    topics: dict[str, str]  # every topic of the bag -> its type
-    custom: dict[str, str]  # rosbag2 custom_data (the simulator names its world there)
-    clouds: Clouds | None
-    amcl: Series | None  # x, y, yaw, cov (n, 36)
-    odom: Series | None  # x, y, yaw, vx (from /odom, else /tf odom -> base)
-    cmd_vel: Series | None  # vx, wz (log times where the message has no header)
-    goals: Series | None  # x, y, yaw, node (a route goal's graph node id; else -1, x/y the pose)
-    truth: Series | None  # state, cell, heading, slowdown
-    messages: int  # messages decoded
-    partial: str | None = None
+_MAX_CUSTOM = 4096  # characters kept of one custom_data value
 
 
 def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagContents:
@@ -84,7 +37,7 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
     """
     path = Path(path)
     name = label or str(path)
-    files = bag_files(path)
+    files = bag_files(path, name)
     want = {topic: role for role, topic in cfg.topics.items()}
     schemas: dict[int, Schema] = {}
     channel_role: dict[int, tuple[str, Decoder] | None] = {}
@@ -92,7 +45,7 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
     custom: dict[str, str] = {}
     defs: dict[str, str] = {}
     out = Collect()
-    n_msgs = 0
+    n_msgs = decoded = 0
     partial: str | None = None
     seen_any = False
     for f in files:
@@ -113,6 +66,13 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
                         handler = channel_role[ch]
                         if handler is None:
                             continue
+                        decoded += len(data)
+                        if decoded > cfg.max_bag_bytes:
+                            raise TraceError(
+                                name,
+                                f"its messages pass {cfg.max_bag_bytes} bytes decoded, the cap "
+                                f"max_bag_bytes ({cfg.origin}): raise it there for longer bags",
+                            )
                         try:
                             handler[1](data, log_time, out)
                         except (ValueError, struct.error, UnicodeDecodeError, IndexError) as exc:
@@ -148,7 +108,8 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
                             channel_decoder(rec, role, schemas, store, cfg, shown),
                         )
                     elif isinstance(rec, Metadata) and rec.name == "rosbag2":
-                        custom.update(_custom_data(rec.metadata.get("serialized_metadata", "")))
+                        text = rec.metadata.get("serialized_metadata", "")
+                        custom.update(_custom_data(text, shown))
             except TraceError:
                 raise
             except Exception as exc:  # the record reader's failures: a corrupt or cut file
@@ -171,7 +132,7 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
                     name, f"undecodable message on {cfg.topics['tf']} ({exc})"
                 ) from exc
     _check_topics(name, topics, cfg)
-    return _contents(path, name, topics, custom, out, n_msgs, partial)
+    return build_contents(path, name, topics, custom, out, n_msgs, partial, cfg)
 
 
 def _check_channel(ch: Channel, role: str, schemas: dict[int, Schema], label: str) -> None:
@@ -191,13 +152,23 @@ def _check_channel(ch: Channel, role: str, schemas: dict[int, Schema], label: st
         raise TraceError(label, f"topic {ch.topic}: schema encoding {sch.encoding!r}, not ros2msg")
 
 
-def _custom_data(text: str) -> dict[str, str]:
+def _custom_data(text: str, label: str) -> dict[str, str]:
+    """The rosbag2 metadata record's custom_data (through the bounded loader: a record over its
+    bounds is the bag's reject; one that is not a mapping says nothing)."""
     try:
-        info = yaml.safe_load(text) or {}
-        data = info.get("custom_data") or {}
-        return {str(k): str(v) for k, v in data.items()}
-    except (yaml.YAMLError, AttributeError):
+        info = load_yaml(text, f"{label}: rosbag2 metadata record")
+    except YamlError as exc:
+        if exc.fault.startswith("not valid YAML"):
+            return {}
+        raise TraceError(exc.path, exc.fault) from exc
+    data = info.get("custom_data") if isinstance(info, dict) else None
+    if not isinstance(data, dict):
         return {}
+    return {str(k): str(v)[:_MAX_CUSTOM] for k, v in data.items() if _is_text(v)}
+
+
+def _is_text(v: object) -> bool:
+    return isinstance(v, str | int | float) and not isinstance(v, bool)
 
 
 def needed(cfg: BagConfig) -> list[tuple[str, ...]]:
@@ -217,76 +188,3 @@ def _check_topics(name: str, topics: dict[str, str], cfg: BagConfig) -> None:
             name,
             f"not a Nav2 execution log: lacks {'; '.join(lacking)} (topics: {have})",
         )
-
-
-def _contents(
-    path: Path,
-    name: str,
-    topics: dict[str, str],
-    custom: dict[str, str],
-    out: Collect,
-    n_msgs: int,
-    partial: str | None,
-) -> BagContents:
-    def series(role: str, cols: tuple[str, ...]) -> Series | None:
-        rows = out.rows[role]
-        if not rows:
-            return None
-        order = np.argsort(np.array([r[0] for r in rows], dtype=np.int64), kind="stable")
-        stamp = np.array([r[0] for r in rows], dtype=np.int64)[order]
-        s = Series(stamp)
-        for j, c in enumerate(cols, start=1):
-            if c == "cov":
-                s.cols[c] = np.array([r[j] for r in rows], dtype=np.float64).reshape(-1, 36)[order]
-            else:
-                s.cols[c] = np.array([r[j] for r in rows], dtype=np.float64)[order]
-        return s
-
-    clouds = None
-    if out.rows["particle_cloud"]:
-        counts = np.array([r[1] for r in out.rows["particle_cloud"]], dtype=np.int64)
-        arr = np.concatenate(out.cloud_arrays) if out.cloud_arrays else np.zeros((0, 8))
-        offsets = np.zeros(counts.size + 1, dtype=np.int64)
-        np.cumsum(counts, out=offsets[1:])
-        clouds = Clouds(
-            stamp=np.array([r[0] for r in out.rows["particle_cloud"]], dtype=np.int64),
-            offsets=offsets,
-            x=np.ascontiguousarray(arr[:, 0]),
-            y=np.ascontiguousarray(arr[:, 1]),
-            yaw=yaw_of(arr[:, 3], arr[:, 4], arr[:, 5], arr[:, 6]),
-            weight=np.ascontiguousarray(arr[:, 7]),
-        )
-    odom = series("odom", ("x", "y", "yaw", "vx"))
-    if odom is None:
-        odom = series("tf", ("x", "y", "yaw", "vx"))
-    goals = None
-    for role in GOAL_ROLES:
-        if role != "goal":
-            out.rows[role] = _accepted_goals(out.rows[role])
-        goals = series(role, ("x", "y", "yaw", "node"))
-        if goals is not None:
-            break
-    return BagContents(
-        path=path,
-        label=name,
-        topics=topics,
-        custom=custom,
-        clouds=clouds,
-        amcl=series("amcl_pose", ("x", "y", "yaw", "cov")),
-        odom=odom,
-        cmd_vel=series("cmd_vel", ("vx", "wz")),
-        goals=goals,
-        truth=series("truth", ("state", "cell", "heading", "slowdown")),
-        messages=n_msgs,
-        partial=partial,
-    )
-
-
-def _accepted_goals(rows: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
-    """Action goal events -> one row per goal request (its first event: the client's and the
-    server's events of one request are the same goal), less the requests the server refused."""
-    refused = {r[5] for r in rows if not r[6]}
-    first: dict[Any, tuple[Any, ...]] = {}
-    for r in sorted((r for r in rows if r[6]), key=lambda r: r[0]):
-        first.setdefault(r[5], r)
-    return [r for k, r in first.items() if k not in refused]

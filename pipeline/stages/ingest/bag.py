@@ -29,6 +29,7 @@ import orjson
 import polars as pl
 import pyarrow as pa
 
+from pipeline.core import paths
 from pipeline.core.atomic import write_atomic
 from pipeline.core.errors import SchemaError, SitcostError, TraceError
 from pipeline.core.manifest import Manifest
@@ -38,21 +39,30 @@ from pipeline.model import clock
 from pipeline.model.pomdp import FORWARD, LEFT, RIGHT, STOP, Model, compile_world
 from pipeline.model.poses import geometry, nearest_heading, state_pose, states_of, wrap
 from pipeline.model.world import Noise, World, load_world
-from pipeline.stages.ingest.common import Landing, clear, display_path, land, reject, trace_id
+from pipeline.stages.ingest.common import (
+    WORLD_HASH,
+    WORLD_NAME,
+    Landing,
+    clear,
+    display_path,
+    internal_fault,
+    land,
+    reject,
+    trace_id,
+)
 
 BELIEF_FLOOR = 1e-4  # the logging contract of native traces (simulate.sparse_belief)
 MOVING_M_S = 0.05  # commanded speeds above this count as moving
 MIN_MOVE_M = 0.1  # soft actions: a step that translates less is not a forward move
 
 
-def bag_world(contents: BagContents, cfg: BagConfig) -> World:
-    """The bag's world: the dataset's mapping names it, else the bag's custom data."""
-    ref = cfg.world or contents.custom.get("sitcost.world")
+def bag_world(contents: BagContents, cfg: BagConfig, stored: Path | None = None) -> World:
+    """The bag's world: the dataset's config names it (a name or a path), else the bag's custom
+    data, by name (datasets/worlds/) or by hash (a world stored under ``stored``), never a path.
+    """
+    ref: str | Path | None = cfg.world
     if not ref:
-        raise TraceError(
-            contents.label,
-            f"no world for this bag: name the site's world in {cfg.origin} (world: <name>)",
-        )
+        ref = _logged_world(contents, cfg, stored)
     try:
         world = load_world(ref)
     except SitcostError as exc:
@@ -66,10 +76,36 @@ def bag_world(contents: BagContents, cfg: BagConfig) -> World:
     return world
 
 
+def _logged_world(contents: BagContents, cfg: BagConfig, stored: Path | None) -> str | Path:
+    """The world a bag's custom data names: a world name, or the hash of a stored world."""
+    ref = contents.custom.get("sitcost.world", "")
+    if not ref:
+        raise TraceError(
+            contents.label,
+            f"no world for this bag: name the site's world in {cfg.origin} (world: <name>)",
+        )
+    if not WORLD_NAME.fullmatch(ref):
+        raise TraceError(
+            contents.label,
+            f"custom_data sitcost.world {ref[:60]!r} is not a world name (a log names its world, "
+            f"never a path to open): name the site's world in {cfg.origin}",
+        )
+    if (paths.WORLDS / f"{ref}.yaml").is_file() or stored is None:
+        return ref
+    by_hash = stored / f"{ref}.yaml"
+    return by_hash if WORLD_HASH.fullmatch(ref) and by_hash.is_file() else ref
+
+
+def _seconds(ns: int) -> str:
+    """A time difference for a reason: in s to the ms, in ns where that would read 0.000 s."""
+    return f"{ns / 1e9:.3f} s" if abs(ns) >= 1_000_000 else f"{ns} ns"
+
+
 def step_times(contents: BagContents, cfg: BagConfig) -> tuple[np.ndarray, str | None]:
     """AMCL's update stamps (n,) int64 up to any clock jump, and why they stop early (or None)."""
     src = contents.clouds if contents.clouds is not None else contents.amcl
-    assert src is not None
+    if src is None:
+        raise TraceError(contents.label, "no AMCL update")
     what = cfg.topics["particle_cloud" if contents.clouds is not None else "amcl_pose"]
     t = src.stamp
     if t.size and t[0] < MIN_UTC_NS:
@@ -81,20 +117,19 @@ def step_times(contents: BagContents, cfg: BagConfig) -> tuple[np.ndarray, str |
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
         end = int(back[0]) + 1
-        why = f"clock jump: {what} stamp goes back by {(t[end - 1] - t[end]) / 1e9:.3f} s"
+        why = f"clock jump: {what} stamp goes back by {_seconds(int(t[end - 1] - t[end]))}"
     od = contents.odom
     if od is not None and od.stamp.size > 1:
         d = np.diff(od.stamp)
-        bad = np.flatnonzero((d <= 0) | (d > cfg.max_gap_s * 1e9))
+        bad = np.flatnonzero(d > cfg.max_gap_s * 1e9)  # sorted, each stamp once: no step back
         if bad.size:
             at = int(od.stamp[bad[0]])
             cut = int(np.searchsorted(t, at, side="right"))
             if cut < end:
-                gap = d[bad[0]] / 1e9
                 end = cut
                 why = (
-                    f"clock jump: odometry stamps {'go back' if gap <= 0 else 'skip'} "
-                    f"{abs(gap):.3f} s"
+                    f"clock jump: odometry stamps skip {_seconds(int(d[bad[0]]))} "
+                    f"(more than max_gap_s = {cfg.max_gap_s:g} s)"
                 )
     return t[:end], why
 
@@ -422,11 +457,15 @@ def ingest_bag(path: Path, dp: DataPaths) -> Manifest:
     try:
         cfg = load_config(dp.root)
         contents = read_bag(path, cfg, label=shown)
-        world = bag_world(contents, cfg)
+        world = bag_world(contents, cfg, dp.worlds)
         steps, beliefs, truth, info, cut = bag_tables(contents, cfg, world)
     except (TraceError, SchemaError) as exc:
         return reject(dp, trace, shown, exc)
-    partial = "; ".join(p for p in (contents.partial, cut) if p) or None
+    except OSError:
+        raise  # the machine's fault (disk, permissions), not the bag's
+    except Exception as exc:  # the backstop: a fault of ours never escapes as a traceback
+        return reject(dp, trace, shown, internal_fault(shown, "bag reader", exc))
+    partial = "; ".join(p for p in (contents.partial, cut, *contents.dropped) if p) or None
     model = info["model"]
     assert isinstance(model, Model)
     world_file = dp.worlds / f"{world.hash}.yaml"

@@ -3,16 +3,23 @@ staging tables (steps, beliefs, truth, traces) with the manifest."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
 
 from pipeline.core import paths, tables
+from pipeline.core.errors import TraceError
 from pipeline.core.manifest import Manifest, write_manifest
 from pipeline.core.paths import DataPaths
 
 STAGE = "ingest"
+# A world hash names a file in worlds/: only hex digits, whatever a log claims. A world name
+# names datasets/worlds/<name>.yaml: no dots, no separators, whatever a log claims.
+WORLD_HASH = re.compile(r"[0-9a-f]{8,64}")
+WORLD_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,79}")
+MAX_REASON = 400  # characters of a reject reason: one line, however long what it quotes
 
 
 def trace_id(path: Path) -> str:
@@ -41,7 +48,30 @@ def reject_row(path: Path | str, stage: str, reason: str, partial: bool) -> pl.D
 
 
 def one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())
+    """The exception's message on one line of at most MAX_REASON characters."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= MAX_REASON else text[: MAX_REASON - 3] + "..."
+
+
+def internal_fault(shown: str, reader: str, exc: Exception) -> TraceError:
+    """What a reader's own failure on an input says (never its traceback nor its message): the
+    input is set aside, the run goes on. The bounds and checks before it are meant to leave no
+    such case; one that is left is a fault to report."""
+    if isinstance(exc, MemoryError):
+        return TraceError(shown, "needs more memory than this process may use: set aside")
+    where = exc.__traceback__
+    while where is not None and where.tb_next is not None:
+        where = where.tb_next
+    at = (
+        ""
+        if where is None
+        else f" at {Path(where.tb_frame.f_code.co_filename).name}:{where.tb_lineno}"
+    )
+    return TraceError(
+        shown,
+        f"the {reader} failed on this input ({type(exc).__name__}{at}): set aside; "
+        "please report it with the file",
+    )
 
 
 def clear(dp: DataPaths, trace: str) -> None:

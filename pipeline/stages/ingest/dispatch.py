@@ -17,6 +17,7 @@ def ingest_trace(path: Path, dp: DataPaths, max_inflate: int = MAX_INFLATE) -> M
     """Ingest one log (an MCAP trace, a rosbag2 folder or a bare ROS 2 MCAP) into the dataset
     at dp; never raises for bad input. ``max_inflate``: bytes one compressed chunk of a trace
     may inflate to (a larger claim is rejected)."""
-    if is_bag(path):
-        return ingest_bag(path, dp)
+    p = Path(path)
+    if p.is_dir() or p.suffix == ".db3" or is_bag(p):  # any folder: a bag, or why it is not
+        return ingest_bag(p, dp)
     return ingest_mcap(path, dp, max_inflate)

@@ -7,7 +7,6 @@ off is salvaged up to the last step present on every channel and flagged as part
 from __future__ import annotations
 
 import hashlib
-import re
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -17,12 +16,12 @@ import numpy as np
 import orjson
 import polars as pl
 import pyarrow as pa
-import yaml
 
 from pipeline.core.atomic import write_atomic
-from pipeline.core.errors import SchemaError, TraceError, WorldSpecError
+from pipeline.core.errors import SchemaError, TraceError, WorldSpecError, YamlError
 from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
+from pipeline.core.yamlsafe import load_yaml
 from pipeline.formats.catalog import noise_from_json
 from pipeline.formats.trace import (
     MAX_INFLATE,
@@ -37,9 +36,11 @@ from pipeline.model import clock
 from pipeline.model.pomdp import ACTIONS, FEATURES
 from pipeline.model.world import parse_world
 from pipeline.stages.ingest.common import (
+    WORLD_HASH,
     Landing,
     clear,
     display_path,
+    internal_fault,
     land,
     reject,
     trace_id,
@@ -50,12 +51,9 @@ _ACTION = {a: i for i, a in enumerate(ACTIONS + GRID_ACTIONS)}
 _FEATURE = {f: i for i, f in enumerate(FEATURES)}
 
 
-# A world hash names a file in worlds/: only hex digits, whatever a trace claims.
-WORLD_HASH = re.compile(r"[0-9a-f]{8,64}")
 # Longest gap between two steps of one run: a larger one is a clock that jumped (a year's jump
 # made one event weigh 1.4e6), not a robot that waited.
 MAX_STEP_GAP_S = 3600.0
-_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def common_steps(contents: TraceContents) -> int:
@@ -346,13 +344,12 @@ _ATTACHED: dict[str, str] = {}  # SHA-256 of an attached text -> its world hash,
 def _world_verdict(text: str) -> str:
     """The world hash of an attached robot world's text, or "!" and why it is not one."""
     try:
-        if any(isinstance(e, yaml.AliasEvent) for e in yaml.parse(text, Loader=_YAML_LOADER)):
-            raise WorldSpecError("YAML aliases are not allowed in an attached world")
+        load_yaml(text, f"attachment {WORLD_ATTACHMENT}", aliases=False)  # before parse_world
         return parse_world(text, f"attachment {WORLD_ATTACHMENT}").hash
     except WorldSpecError as exc:
         return f"!invalid world spec: {_short(str(exc), 200)}"
-    except yaml.YAMLError as exc:
-        return f"!attachment {WORLD_ATTACHMENT}: not valid YAML ({_short(str(exc))})"
+    except YamlError as exc:
+        return f"!{_short(str(exc), 200)}"
     except (ValueError, TypeError, KeyError, AttributeError, IndexError) as exc:
         return (
             f"!attachment {WORLD_ATTACHMENT}: bad value ({type(exc).__name__}: {_short(str(exc))})"
@@ -403,6 +400,10 @@ def ingest_mcap(path: Path, dp: DataPaths, max_inflate: int = MAX_INFLATE) -> Ma
         world_hash, world_text = checked_world(contents)
     except (TraceError, SchemaError) as exc:
         return reject(dp, trace, shown, exc)
+    except OSError:
+        raise  # the machine's fault (disk, permissions), not the trace's
+    except Exception as exc:  # the backstop: a fault of ours never escapes as a traceback
+        return reject(dp, trace, shown, internal_fault(shown, "trace reader", exc))
     if world_text is not None:
         store_world(dp, world_hash, world_text, contents.meta.kind)
     lost = f"{shown}: {_lost(contents, n)}; {contents.partial}" if contents.partial else None
