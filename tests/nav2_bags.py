@@ -112,6 +112,7 @@ class Bag:
     types: dict[str, str] = field(default_factory=lambda: dict(TYPES))
     custom: dict[str, str] = field(default_factory=dict)
     schemas: dict[str, tuple[str, str]] = field(default_factory=dict)  # topic: encoding, text
+    metadata_text: str | None = None  # the bare MCAP's rosbag2 record as given (default: custom)
 
     def add(self, t_ns: int, topic: str, msg: Any) -> None:
         self.msgs.append((t_ns, topic, msg))
@@ -127,9 +128,13 @@ class Bag:
         w.open()
         conns = {t: self._connection(w, t) for t in self.topics()}
         for t_ns, topic, msg in sorted(self.msgs, key=lambda m: m[0]):
-            w.write(conns[topic], t_ns, TS.serialize_cdr(msg, self.types[topic]))
+            w.write(conns[topic], t_ns, self._cdr(topic, msg))
         w.close()
         return path
+
+    def _cdr(self, topic: str, msg: Any) -> bytes:
+        """A message's CDR: serialized by rosbags, or given as bytes (hand-made payloads)."""
+        return msg if isinstance(msg, bytes) else bytes(TS.serialize_cdr(msg, self.types[topic]))
 
     def _connection(self, w: Rosbag2Writer, topic: str) -> Any:
         name = self.types[topic]
@@ -142,8 +147,8 @@ class Bag:
         with open(path, "wb") as f:
             w = McapWriter(f)
             w.start(profile="ros2", library="tests")
-            if self.custom:  # as ros2 bag record stores rosbag2's metadata in the file
-                text = yaml.safe_dump({"custom_data": self.custom})
+            if self.custom or self.metadata_text is not None:  # as ros2 bag record stores it
+                text = self.metadata_text or yaml.safe_dump({"custom_data": self.custom})
                 w.add_metadata("rosbag2", {"serialized_metadata": text})
             ch = {}
             for t in self.topics():
@@ -151,7 +156,7 @@ class Bag:
                 sid = w.register_schema(name=self.types[t], encoding=enc, data=text.encode())
                 ch[t] = w.register_channel(topic=t, message_encoding="cdr", schema_id=sid)
             for i, (t_ns, topic, msg) in enumerate(sorted(self.msgs, key=lambda m: m[0])):
-                data = bytes(TS.serialize_cdr(msg, self.types[topic]))
+                data = self._cdr(topic, msg)
                 w.add_message(ch[topic], log_time=t_ns, publish_time=t_ns, sequence=i, data=data)
             w.finish()  # type: ignore[no-untyped-call]
         return path

@@ -46,10 +46,11 @@ EVIDENCE_MODES = ("belief", "hard", "tempered", "flat")
 ACTION_MODELS = ("cells", "soft")  # how odometry becomes actions (stages/bag.py)
 
 
-# Caps on what one bag may make the reader hold (a 16 MiB chunk limit alone lets many chunks
-# add up): the message bytes handed to decoders (held until the bag is read, then about half
-# again as columns) and the particles of one cloud (Nav2's AMCL defaults to 2,000 at most).
-MAX_BAG_BYTES = 256 * 1024 * 1024
+# Caps on what one bag may make ingest hold (a 16 MiB chunk limit alone lets many chunks add
+# up): the message bytes handed to decoders (ingest's peak is about 3-4 times these: the bytes,
+# their columns, the binning into states) and the particles of one cloud (Nav2's AMCL keeps at
+# most 2,000 by default).
+MAX_BAG_BYTES = 128 * 1024 * 1024
 MAX_PARTICLES = 50_000
 MAX_SPEED_M_S = 10.0  # a velocity command faster than this is a corrupt value, not a robot
 

@@ -187,7 +187,10 @@ def _clouds(out: Collect, cfg: BagConfig, notes: list[str]) -> Clouds | None:
     stamp = np.array([r[0] for r in rows], dtype=np.int64)
     good = np.ones(stamp.size, dtype=bool)
     cols: list[tuple[np.ndarray, ...]] = []
-    for k, arr in enumerate(out.cloud_arrays):
+    arrays, out.cloud_arrays = out.cloud_arrays, []
+    arrays.reverse()
+    for k in range(stamp.size):
+        arr = arrays.pop()  # each message's bytes freed once its columns are made
         x, y = arr[:, 0].astype(np.float64), arr[:, 1].astype(np.float64)
         yaw = checked_yaws(arr[:, 3:7].astype(np.float64))
         w = arr[:, 7].astype(np.float64)

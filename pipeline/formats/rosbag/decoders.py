@@ -85,7 +85,7 @@ def _cloud(c: _Ctx) -> Decoder:
     cap = c.cfg.max_particles
 
     def capped(n: int, about: str = "") -> None:
-        if n > cap:
+        if n > cap + (64 if about else 0):  # by its size: 64 bytes a particle, and a header
             raise TraceError(
                 c.label,
                 f"{c.topic}: a cloud of {about}{n} particles, over the cap max_particles = "
@@ -93,7 +93,7 @@ def _cloud(c: _Ctx) -> Decoder:
             )
 
     def fast(data: bytes, log_time: int, out: Collect) -> None:
-        capped((len(data) - 64) // 64, "about ")  # before anything is decoded
+        capped(len(data) // 64, "about ")  # before anything is decoded
         stamp, frame, arr = particle_array(data)
         capped(arr.shape[0])
         c.frame_ok(frame, c.cfg.map_frame, "header")
@@ -101,7 +101,7 @@ def _cloud(c: _Ctx) -> Decoder:
         out.cloud_arrays.append(arr)
 
     def lib(data: bytes, log_time: int, out: Collect) -> None:
-        capped((len(data) - 64) // 64, "about ")
+        capped(len(data) // 64, "about ")
         m = c.des(data)
         capped(len(m.particles))
         c.frame_ok(m.header.frame_id, c.cfg.map_frame, "header")

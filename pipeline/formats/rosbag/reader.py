@@ -9,7 +9,6 @@ yields its readable prefix with the reason it stopped.
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 from mcap.records import Channel, Header, Metadata, Schema
@@ -73,14 +72,8 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
                                 f"its messages pass {cfg.max_bag_bytes} bytes decoded, the cap "
                                 f"max_bag_bytes ({cfg.origin}): raise it there for longer bags",
                             )
-                        try:
-                            handler[1](data, log_time, out)
-                        except (ValueError, struct.error, UnicodeDecodeError, IndexError) as exc:
-                            raise TraceError(
-                                shown,
-                                f"undecodable {topics[cfg.topics[handler[0]]]} message on "
-                                f"{cfg.topics[handler[0]]} ({exc})",
-                            ) from exc
+                        topic = cfg.topics[handler[0]]
+                        _decode(handler[1], data, log_time, out, shown, topic, topics[topic])
                         n_msgs += 1
                     elif isinstance(rec, Header):
                         if rec.profile != PROFILE:
@@ -125,14 +118,28 @@ def read_bag(path: Path, cfg: BagConfig, *, label: str | None = None) -> BagCont
         raise TraceError(name, "empty file")
     if not out.rows["odom"]:
         for data, log_time, fn in out.tf_raw:
-            try:
-                fn(data, log_time, out)
-            except (ValueError, struct.error, UnicodeDecodeError, IndexError) as exc:
-                raise TraceError(
-                    name, f"undecodable message on {cfg.topics['tf']} ({exc})"
-                ) from exc
+            _decode(fn, data, log_time, out, name, cfg.topics["tf"], topics[cfg.topics["tf"]])
     _check_topics(name, topics, cfg)
     return build_contents(path, name, topics, custom, out, n_msgs, partial, cfg)
+
+
+def _decode(
+    fn: Decoder, data: bytes, log_time: int, out: Collect, label: str, topic: str, type_: str
+) -> None:
+    """One message through its decoder; any failure of the decoding is the message's fault."""
+    try:
+        fn(data, log_time, out)
+    except TraceError:
+        raise
+    except RecursionError as exc:
+        raise TraceError(
+            label, f"undecodable {type_} message on {topic} (nested too deep)"
+        ) from exc
+    except Exception as exc:  # the message does not fit its schema: struct, index, text errors
+        why = " ".join(str(exc).split())[:120] or type(exc).__name__
+        raise TraceError(
+            label, f"undecodable {type_} message on {topic}: it does not fit its schema ({why})"
+        ) from exc
 
 
 def _check_channel(ch: Channel, role: str, schemas: dict[int, Schema], label: str) -> None:

@@ -454,12 +454,17 @@ def ingest_bag(path: Path, dp: DataPaths) -> Manifest:
     trace = trace_id(path)
     shown = display_path(path, dp)
     clear(dp, trace)
+    contents: BagContents | None = None
     try:
         cfg = load_config(dp.root)
         contents = read_bag(path, cfg, label=shown)
         world = bag_world(contents, cfg, dp.worlds)
         steps, beliefs, truth, info, cut = bag_tables(contents, cfg, world)
-    except (TraceError, SchemaError) as exc:
+    except TraceError as exc:
+        if contents is not None and contents.dropped:  # what the value checks dropped, too
+            exc = TraceError(exc.path, f"{exc.fault} ({'; '.join(contents.dropped)})")
+        return reject(dp, trace, shown, exc)
+    except SchemaError as exc:
         return reject(dp, trace, shown, exc)
     except OSError:
         raise  # the machine's fault (disk, permissions), not the bag's
