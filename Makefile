@@ -224,8 +224,8 @@ test: venv $(JS_DEPS) ## run the test suite
 	$(VENV)/bin/pytest -q
 
 FUZZ_EXAMPLES ?= 200
-fuzz: venv ## fuzz the per-trace stages with FUZZ_EXAMPLES (200) new damaged traces per kind of damage
-	SITCOST_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(VENV)/bin/pytest -q -s tests/wiring/test_fuzz.py
+fuzz: venv ## fuzz the per-trace stages with FUZZ_EXAMPLES (200) new damaged traces per kind of damage, and the hostile bags
+	SITCOST_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(VENV)/bin/pytest -q -s tests/wiring/test_fuzz.py tests/stages/test_hostile_bags.py
 
 lint: venv ## ruff (lint and format) over the package, tests, benchmarks and dataset scripts
 	$(VENV)/bin/ruff check pipeline tests bench datasets

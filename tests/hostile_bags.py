@@ -146,13 +146,13 @@ def odom_at(x: float, qw: float = 1.0) -> Callable[[int, object], object]:
 
 def _odom_q(t: int, qw: float) -> object:
     m = odom(t, 0.0, 0.0, 0.0, 0.4)
-    m.pose.pose.orientation.z, m.pose.pose.orientation.w = 0.0, qw  # type: ignore[attr-defined]
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = 0.0, qw
     return m
 
 
 def nan_cov(t: int, m: object) -> object:
     a = amcl(t, 0.0, 0.0, 0.0)
-    a.pose.covariance[0] = math.nan  # type: ignore[attr-defined]
+    a.pose.covariance[0] = math.nan
     return a
 
 

@@ -16,13 +16,13 @@ import yaml
 
 from pipeline.core.errors import YamlError
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "load_yaml", "read_yaml"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "MAX_REASON_FAULT", "load_yaml", "read_yaml"]
 
 MAX_BYTES = 8 * 1024 * 1024  # the largest YAML file read (a site's world spec is ~100 KB)
 MAX_DEPTH = 64  # nesting of mappings and sequences
 MAX_NODES = 1_000_000  # scalars and collections, every alias counted as what it stands for
 _LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-_FAULT_CHARS = 200
+MAX_REASON_FAULT = 240  # characters of a fault (the parser's message quoted, shortened)
 
 
 def read_yaml(
@@ -69,7 +69,7 @@ def load_yaml(
         _check_events(text, origin, max_depth, max_nodes, aliases)
         return yaml.load(text, Loader=_LOADER)
     except yaml.YAMLError as exc:
-        raise YamlError(origin, f"not valid YAML ({_short(str(exc))})") from exc
+        raise YamlError(origin, _short(f"not valid YAML ({exc})")) from exc
 
 
 def _check_events(text: str, origin: str, max_depth: int, max_nodes: int, aliases: bool) -> None:
@@ -113,4 +113,4 @@ def _check_events(text: str, origin: str, max_depth: int, max_nodes: int, aliase
 
 def _short(text: str) -> str:
     one = " ".join(text.split())
-    return one if len(one) <= _FAULT_CHARS else one[: _FAULT_CHARS - 3] + "..."
+    return one if len(one) <= MAX_REASON_FAULT else one[: MAX_REASON_FAULT - 3] + "..."
