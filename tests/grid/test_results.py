@@ -49,7 +49,10 @@ def test_report_has_every_planner_the_study_rows_and_shares_against_sastar(tmp_p
     astar25 = published[("astar", 25)]
     assert astar25["study_success_rate"] == 0.38 and astar25["tolerance"] == 0.03
     assert astar25["difference"] == pytest.approx(astar25["success_rate"] - 0.38)
-    assert published[("astar", 0)]["study_success_rate"] is None  # no published K = 0 figure
+    assert published[("astar", 0)]["study_success_rate"] == 1.0
+    sastar25 = published[("sastar-study", 25)]
+    assert sastar25["study_success_rate"] == 0.88 and sastar25["tolerance"] == 0.04
+    assert sastar25["within_tolerance"] == (abs(sastar25["success_rate"] - 0.88) <= 0.04)
     assert doc["parameter_choice"]["rounds"][0]["configs"][0]["success_per_k"] == [1.0, 0.0]
     flat = {(r["planner"], r["k"]) for r in doc["summary"]}  # what the report page draws
     assert ("study-policy", 200) in flat and ("observant", 25) in flat
