@@ -38,7 +38,7 @@ _ := $(shell mkdir -p $(DATA)/.stamps && find $(DATA)/raw -maxdepth 2 \( -name '
 	-o -name metadata.yaml \) -printf '%P %s %T@\n' 2>/dev/null | sort > $(RAW_LIST).new; \
 	cmp -s $(RAW_LIST).new $(RAW_LIST) && rm -f $(RAW_LIST).new || mv -f $(RAW_LIST).new $(RAW_LIST))
 
-.PHONY: all help venv lock data process train eval learning learning-precise eval-report report nav2 loop noise-curve test fuzz lint imports typecheck check bench \
+.PHONY: all help venv lock data process train eval learning learning-precise eval-report report nav2 loop noise-curve test fuzz lint imports typecheck docs check bench \
 	paper noisy grid-eval grid-study grid-tune grid-test grid-ablations grid-offmap \
 	clean distclean
 
@@ -236,6 +236,9 @@ imports: venv ## the import contract: each layer of pipeline/ imports only the l
 
 typecheck: venv ## mypy (strict) over the package, tests and benchmarks
 	$(VENV)/bin/mypy
+
+docs: venv ## build the docs site (docs/, API pages from the docstrings) -> site/, warnings fail
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir site
 
 check: lint imports typecheck test ## lint, import contract, typecheck and test: what CI runs
 
