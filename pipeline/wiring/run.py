@@ -38,6 +38,7 @@ from pipeline.formats.rosbag import DEFAULT_CONFIG, config_key
 from pipeline.formats.trace import MAX_INFLATE
 from pipeline.model.datasets import Recipe, RunSpec, runs
 from pipeline.stages.ingest import display_path, ingest_trace, reject_row, trace_id
+from pipeline.stages.ingest.common import MAX_REASON, one_line
 from pipeline.stages.traversals import (
     Blame,
     CellRoutes,
@@ -352,9 +353,9 @@ def _worker(args: Work) -> Result:
     except OSError:  # disk full, permission denied: the machine's fault, not the file's; stop
         raise
     except Exception as exc:  # never lose the other traces to one bad file, nor to a bug
-        reason = " ".join(f"{file}: {type(exc).__name__}: {exc}".split())
+        reason = " ".join(f"{file}: {type(exc).__name__}: {exc}".split())[:MAX_REASON]
         if isinstance(exc, SitcostError):
-            reason = " ".join(str(exc).split())
+            reason = one_line(exc)
         tables.write_partition(
             "rejects",
             dp.rejects,

@@ -22,7 +22,8 @@ from pipeline.model.poses import states_of
 from pipeline.model.site import import_site
 from pipeline.model.world import load_world
 from pipeline.stages.ingest import ingest_trace
-from pipeline.stages.ingest.bag import cloud_beliefs, goal_nodes
+from pipeline.stages.ingest.bag import goal_nodes
+from pipeline.stages.ingest.bag_beliefs import cloud_beliefs
 from pipeline.stages.simulate import simulate_run
 from pipeline.stages.simulate_bag import PARTICLES, bag_messages, simulate_bag
 from pipeline.studies.evaluate import evaluate_recovery
