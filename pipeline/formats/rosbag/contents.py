@@ -17,6 +17,7 @@ from pipeline.formats.rosbag.decoders import Collect
 
 # The roles whose stamps time the steps and the motion: a repeated stamp is the same sample
 _ONCE = ("amcl_pose", "odom", "tf")
+_BATCH = 256  # clouds made columns at a time
 
 
 @dataclass
@@ -185,33 +186,38 @@ def _clouds(out: Collect, cfg: BagConfig, notes: list[str]) -> Clouds | None:
     if not rows:
         return None
     stamp = np.array([r[0] for r in rows], dtype=np.int64)
+    counts = np.array([r[1] for r in rows], dtype=np.int64)
     good = np.ones(stamp.size, dtype=bool)
-    cols: list[tuple[np.ndarray, ...]] = []
-    arrays, out.cloud_arrays = out.cloud_arrays, []
-    arrays.reverse()
-    for k in range(stamp.size):
-        arr = arrays.pop()  # each message's bytes freed once its columns are made
-        x, y = arr[:, 0].astype(np.float64), arr[:, 1].astype(np.float64)
+    cols: list[list[np.ndarray]] = [[], [], [], []]
+    arrays, out.cloud_arrays = out.cloud_arrays[::-1], []
+    for lo in range(0, stamp.size, _BATCH):  # a batch's message bytes freed once it is columns
+        batch = [arrays.pop() for _ in range(min(_BATCH, stamp.size - lo))]
+        arr = np.concatenate(batch) if batch else np.zeros((0, 8))
+        del batch
+        x, y, w = (arr[:, j].astype(np.float64) for j in (0, 1, 7))
         yaw = checked_yaws(arr[:, 3:7].astype(np.float64))
-        w = arr[:, 7].astype(np.float64)
-        good[k] = bool(values.particle_rows(x, y, yaw, w).all())
-        cols.append((x, y, yaw, w))
+        del arr
+        c = counts[lo : lo + _BATCH]
+        which = np.repeat(np.arange(c.size), c)
+        bad = np.bincount(which[~values.particle_rows(x, y, yaw, w)], minlength=c.size)
+        good[lo : lo + c.size] = bad == 0
+        for j, col in enumerate((x, y, yaw, w)):
+            cols[j].append(col)
     note = values.dropped_note(cfg.topics["particle_cloud"], stamp, good)
     if note:
         notes.append(note)
     ok = good & np.r_[True, np.diff(stamp) != 0]
-    keep = np.flatnonzero(ok)
-    if not keep.size:
+    if not ok.any():
         return None
-    counts = np.array([rows[k][1] for k in keep], dtype=np.int64)
-    offsets = np.zeros(counts.size + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
+    offsets = np.zeros(int(ok.sum()) + 1, dtype=np.int64)
+    np.cumsum(counts[ok], out=offsets[1:])
+    keep = None if ok.all() else np.repeat(ok, counts)
 
     def cat(j: int) -> np.ndarray:
-        parts = [cols[k][j] for k in keep]
-        return np.concatenate(parts) if parts else np.zeros(0)
+        col = np.concatenate(cols[j]) if cols[j] else np.zeros(0)
+        return col if keep is None else col[keep]
 
-    return Clouds(stamp[keep], offsets, cat(0), cat(1), cat(2), cat(3))
+    return Clouds(stamp[ok], offsets, cat(0), cat(1), cat(2), cat(3))
 
 
 def _accepted_goals(rows: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:

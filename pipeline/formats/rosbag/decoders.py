@@ -140,7 +140,9 @@ def _pose(c: _Ctx) -> Decoder:
 def _odom(c: _Ctx) -> Decoder:
     # Odometry comes at 20 Hz with the same frame names: after one message is read field by
     # field, those that have its length and frame bytes are unpacked at its offsets
-    same: list[Any] = []  # [length, frames bytes slice, frames, stamp/pose/twist offsets]
+    same: list[
+        Any
+    ] = []  # [length, the frames bytes slice (after the stamp), frames, pose and twist offsets]
 
     def odom(data: bytes, log_time: int, out: Collect) -> None:
         if c.fast and same and len(data) == same[0] and data[same[1]] == same[2]:
@@ -163,7 +165,7 @@ def _odom(c: _Ctx) -> Decoder:
             at_twist = cur.pos
             tw = cur.f8s(6)
             if cur.e == "<" and not same:
-                same.extend([len(data), slice(8, at_pose), data[8:at_pose], at_pose, at_twist])
+                same.extend([len(data), slice(12, at_pose), data[12:at_pose], at_pose, at_twist])
         else:
             m = c.des(data)
             stamp, frame, child = _stamp(m.header), m.header.frame_id, m.child_frame_id
