@@ -36,7 +36,7 @@ from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import index, run
+from pipeline.wiring import fingerprint, index, run
 from pipeline.wiring.run import STAGES, Settings
 
 try:
@@ -64,26 +64,9 @@ OUTPUT_PACKAGES = (
     "orjson",
     "duckdb",
 )
-# The modules a trace task or a tree fit runs (not the CLI, reports or the grid testbed).
-TASK_MODULES = (
-    "wiring/run",
-    "stages/ingest",
-    "formats/trace",
-    "core/tables",
-    "core/manifest",
-    "formats/catalog",
-    "stages/viterbi",
-    "stages/traversals",
-    "model/pomdp",
-    "model/world",
-    "core/paths",
-    "core/errors",
-    "model/datasets",
-    "stages/train",
-    "model/costs",
-    "formats/compact",
-    "formats/db",
-)
+# The modules a trace task or a tree fit runs (not the CLI, reports or the grid testbed): these
+# and every pipeline module they import (pipeline.wiring.fingerprint.closure).
+TASK_ROOTS = ("wiring/run", "stages/train", "formats/compact", "formats/db")
 
 
 def local_workers(scheduler: str) -> int | None:
@@ -153,13 +136,8 @@ def _versions(packages: tuple[str, ...]) -> dict[str, str]:
 def code_fingerprint() -> str:
     """A hash of the sources of the modules the tasks run, of the schemas they write to and of
     the SQL they run (the training queries run on a worker)."""
-    h = hashlib.sha256()
-    files = [paths.PACKAGE / f"{m}.py" for m in TASK_MODULES]
-    files += sorted(paths.SCHEMAS.rglob("*.json")) + sorted(paths.SQL.glob("*.sql"))
-    for f in files:
-        h.update(f"{f.name}\0".encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
+    data = [*paths.SCHEMAS.rglob("*.json"), *paths.SQL.glob("*.sql")]
+    return fingerprint.fingerprint(TASK_ROOTS, data)
 
 
 # This process's fingerprint, taken when it imported the pipeline (a worker: on its first task).

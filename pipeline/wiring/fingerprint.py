@@ -1,7 +1,8 @@
 """Fingerprints of the code a stage runs, for its manifest key (instead of hand-bumped versions).
 
 A stage's code is its root modules and every ``pipeline`` module they import, directly or
-through each other (read statically from the sources, imports inside functions included),
+through each other (read statically from the sources, imports inside functions included; a
+package counts as its ``__init__`` and a module as its packages' too, which run on import),
 plus the data files its code reads as part of itself (the MCAP channel schemas for ingest).
 Editing any of them changes the key, so the stage reruns; editing a module the stage does not
 import leaves it alone. The whole-dataset steps that make runs (training, the report) get the
@@ -23,8 +24,21 @@ from pipeline.core import paths
 
 
 def module_file(module: str) -> Path:
-    """The source file of a module named by its path under pipeline/ ("stages/ingest")."""
-    return paths.PACKAGE / f"{module}.py"
+    """The source file of a module named by its path under pipeline/ ("stages/ingest"): its
+    .py file, or a package's __init__.py."""
+    file = paths.PACKAGE / f"{module}.py"
+    return file if file.is_file() else paths.PACKAGE / module / "__init__.py"
+
+
+def _is_package(module: str) -> bool:
+    return not (paths.PACKAGE / f"{module}.py").is_file()
+
+
+def _packages(module: str) -> list[str]:
+    """The packages above a module inside pipeline/, whose __init__ runs when it is imported
+    ("stages/train/trees": "stages", "stages/train")."""
+    parts = module.split("/")
+    return ["/".join(parts[:i]) for i in range(1, len(parts))]
 
 
 def _statements(body: list[ast.stmt]) -> Iterator[ast.AST]:
@@ -42,11 +56,16 @@ def _statements(body: list[ast.stmt]) -> Iterator[ast.AST]:
 def _imports(module: str) -> frozenset[str]:
     """The pipeline modules one module's source imports (at top level or inside functions)."""
     tree = ast.parse(module_file(module).read_bytes(), filename=str(module_file(module)))
-    found: set[str] = set()
+    here = module if _is_package(module) else module.rpartition("/")[0]
+    found: set[str] = set(_packages(module))
     for node in _statements(tree.body):
         names: list[str] = []
-        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        if isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative: from the package of this module, level - 1 up
+                up = here.split("/")[: len(here.split("/")) - node.level + 1] if here else []
+                base = ".".join(["pipeline", *up, *([base] if base else [])])
+            names = [base] + [f"{base}.{a.name}" for a in node.names]
         elif isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         for name in names:
