@@ -31,8 +31,10 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.model.costs import CATEGORICAL, FEATURES, NUMERIC, CostLookup, Situation
 from pipeline.model.planner import ArcWeights, Planner
+from pipeline.model.settings import TrainingSettings
 from pipeline.model.world import World, load_world
 from pipeline.stages import train
+from pipeline.wiring.shells import train_stage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine
@@ -196,7 +198,7 @@ def main() -> None:
         df = events(world, args.seed)
         write_events(dp, df)
         t0 = time.perf_counter()
-        result = train.train_all(dp, min_events=25, seed=args.seed)
+        result = train_stage(dp, TrainingSettings(min_events=25, seed=args.seed))
         fit_s = time.perf_counter() - t0
         print(
             f"train_all: {df.height} events, {result.arcs_with_trees} trees, "

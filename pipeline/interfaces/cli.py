@@ -122,7 +122,8 @@ def cmd_process(args: argparse.Namespace) -> int:
 def cmd_stage(args: argparse.Namespace) -> int:
     """ingest / viterbi / traversals for named traces, regardless of freshness."""
     from pipeline.stages.ingest import ingest_trace, trace_id
-    from pipeline.wiring.run import Settings, compact_tables, traversals_stage, viterbi_stage
+    from pipeline.wiring.run import Settings, compact_tables
+    from pipeline.wiring.shells import traversals_stage, viterbi_stage
 
     dp = _dp(args)
     settings = _settings(args)
@@ -194,23 +195,24 @@ def cmd_train(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
     from pipeline.core.lock import data_lock
-    from pipeline.stages.train import train_all
+    from pipeline.model.settings import TrainingSettings
+    from pipeline.wiring.shells import train_stage
 
-    options = {
-        "min_events": args.min_events,
-        "one_se": args.one_se,
-        "half_life_days": args.half_life_days,
-        "seed": args.seed,
-        "folds": args.folds,
-        "prior": args.prior,
-    }
+    settings = TrainingSettings(
+        min_events=args.min_events,
+        one_se=args.one_se,
+        half_life_days=args.half_life_days,
+        seed=args.seed,
+        folds=args.folds,
+        prior=args.prior,
+    )
     with data_lock(_dp(args).root, "sitcost train"):  # never beside a run rewriting events
         if args.scheduler:
             from pipeline.wiring.cluster import train_on_cluster
 
-            result = train_on_cluster(_dp(args), args.scheduler, **options)
+            result = train_on_cluster(_dp(args), args.scheduler, settings)
         else:
-            result = train_all(_dp(args), **options)
+            result = train_stage(_dp(args), settings)
     summary = {k: v for k, v in asdict(result).items() if k != "files"}
     summary["files"] = len(result.files)
     print(_dump(summary))

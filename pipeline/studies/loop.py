@@ -22,22 +22,14 @@ from pipeline.model.costs import CostLookup, TrainingSettings
 from pipeline.model.datasets import Recipe, run_name, run_spec
 from pipeline.model.planner import Planner
 from pipeline.model.world import load_world
-from pipeline.stages.train import train_all
+from pipeline.stages.train import TrainResult
 from pipeline.wiring.run import Settings, process_traces, simulate_runs
+from pipeline.wiring.shells import train_stage
 
 
-def retrain(dp: DataPaths, settings: TrainingSettings | None) -> Any:
-    """train_all with the given settings (default: ``sitcost train``'s)."""
-    s = settings or TrainingSettings()
-    return train_all(
-        dp,
-        min_events=s.min_events,
-        one_se=s.one_se,
-        half_life_days=s.half_life_days,
-        seed=s.seed,
-        folds=s.folds,
-        prior=s.prior,
-    )
+def retrain(dp: DataPaths, settings: TrainingSettings | None) -> TrainResult:
+    """The lookup retrained with the given settings (default: ``sitcost train``'s)."""
+    return train_stage(dp, settings)
 
 
 def loop_round(

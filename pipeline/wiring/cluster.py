@@ -1,6 +1,6 @@
 """The pipeline on a Dask cluster (dask.distributed): per-trace stages and per-arc tree fits.
 
-One task per trace runs ``pipeline.wiring.run.process_trace`` on a worker. The worker reads the raw MCAP
+One task per trace runs ``pipeline.wiring.shells.trace_task`` on a worker. The worker reads the raw MCAP
 and writes the trace's Parquet partitions and manifests itself, so the data root (and the raw
 files) must be at the same path on every worker: a shared file system. Only the manifests travel
 back to the client. Each task is the same pure function of its trace's files as on one machine,
@@ -36,8 +36,8 @@ from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import fingerprint, index, run
-from pipeline.wiring.run import STAGES, Settings
+from pipeline.wiring import fingerprint, index, run, shells
+from pipeline.wiring.shells import STAGES, Settings
 
 try:
     from distributed import Client, Future, KilledWorker, LocalCluster, as_completed
@@ -45,6 +45,7 @@ except ImportError as exc:  # dask is the optional extra of the cluster mode
     raise ClusterError("the cluster mode needs Dask: pip install 'sitcost[cluster]'") from exc
 
 if TYPE_CHECKING:
+    from pipeline.model.costs import TrainingSettings
     from pipeline.stages.train import TrainResult
 
 LOCAL_WORKERS = 2
@@ -66,7 +67,7 @@ OUTPUT_PACKAGES = (
 )
 # The modules a trace task or a tree fit runs (not the CLI, reports or the grid testbed): these
 # and every pipeline module they import (pipeline.wiring.fingerprint.closure).
-TASK_ROOTS = ("wiring/run", "stages/train", "formats/compact", "formats/db")
+TASK_ROOTS = ("wiring/shells", "stages/train", "formats/compact", "formats/db")
 
 
 def local_workers(scheduler: str) -> int | None:
@@ -191,7 +192,7 @@ def task_key(dp: DataPaths, file: Path, settings: Settings, force: bool = False)
         [
             str(dp.root.resolve()),
             str(file.resolve()),
-            run.file_key(file),
+            shells.file_key(file),
             *(settings.key(s) for s in STAGES),
             *(["force"] if force else []),
         ]
@@ -199,8 +200,8 @@ def task_key(dp: DataPaths, file: Path, settings: Settings, force: bool = False)
     return f"sitcost-process-{trace_id(file)}-{hashlib.sha256(what.encode()).hexdigest()[:16]}"
 
 
-def _results(futures: dict[Future[Any], Path]) -> Iterator[run.Result]:
-    """(trace, manifests, seconds, index row) per finished task, in completion order (as run._worker).
+def _results(futures: dict[Future[Any], Path]) -> Iterator[shells.Result]:
+    """(trace, manifests, seconds, index row) per finished task, in completion order (as shells.trace_task).
 
     Each result is released once fetched, so that a worker dying later does not make the
     scheduler recompute (and report as up to date) a trace that is already done.
@@ -209,7 +210,7 @@ def _results(futures: dict[Future[Any], Path]) -> Iterator[run.Result]:
     for fut in as_completed(list(pending)):  # type: ignore[no-untyped-call]
         file = pending.pop(fut)
         try:
-            result: run.Result = fut.result()
+            result: shells.Result = fut.result()
         except KilledWorker as exc:
             result = (
                 trace_id(file),
@@ -254,7 +255,7 @@ def process_traces_on_cluster(
             )
         tasks = {
             client.submit(
-                run._worker,
+                shells.trace_task,
                 (dp, f, settings, f in redo),
                 key=task_key(dp, f, settings, f in redo),
                 pure=False,
@@ -263,8 +264,8 @@ def process_traces_on_cluster(
             for f in stale
         }
         done: dict[str, list[Manifest]] = {}
-        results = run._indexed(_kept(_results(tasks), done), rows)
-        run._report(results, len(stale), time.perf_counter(), progress)
+        results = shells.indexed(_kept(_results(tasks), done), rows)
+        shells.report_progress(results, len(stale), time.perf_counter(), progress)
         index.write(dp, rows.values())
         out = [m for f in stale for m in done[trace_id(f)]]
         run.compact_tables(dp, progress=progress, mapper=_dask_mapper(client))
@@ -283,23 +284,25 @@ def _dask_mapper(client: Client) -> compact.Mapper:
     return mapper
 
 
-def _kept(results: Iterator[run.Result], into: dict[str, list[Manifest]]) -> Iterator[run.Result]:
+def _kept(
+    results: Iterator[shells.Result], into: dict[str, list[Manifest]]
+) -> Iterator[shells.Result]:
     """The results, unchanged, each also stored in ``into`` by trace."""
     for r in results:
         into[r[0]] = r[1]
         yield r
 
 
-def train_on_cluster(dp: DataPaths, scheduler: str, **kwargs: Any) -> TrainResult:
-    """train.train_all (same keyword arguments, same files) with its training queries run on a
+def train_on_cluster(
+    dp: DataPaths, scheduler: str, settings: TrainingSettings | None = None
+) -> TrainResult:
+    """shells.train_stage (same settings, same files) with its training queries run on a
     worker (DuckDB over the compacted layer on the shared file system) and joblib's Dask backend
     active, so that the per-arc fits it maps with ``joblib.Parallel`` run on the workers.
 
     A fit loop that does not go through joblib runs in this process, with the same result.
     """
     import joblib
-
-    from pipeline.stages import train
 
     dp = DataPaths(dp.root.absolute())
     with dask_client(scheduler) as client, joblib.parallel_backend("dask"):
@@ -308,4 +311,4 @@ def train_on_cluster(dp: DataPaths, scheduler: str, **kwargs: Any) -> TrainResul
             out: pl.DataFrame = client.submit(db.query, dp, name, pure=False, **params).result()
             return out
 
-        return train.train_all(dp, run_query=on_worker, **kwargs)
+        return shells.train_stage(dp, settings, run_query=on_worker)

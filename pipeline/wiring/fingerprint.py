@@ -118,16 +118,30 @@ def _report_files() -> list[Path]:
     return _sql() + sorted((paths.PACKAGE / "interfaces" / "report" / "templates").iterdir())
 
 
-STEPS: dict[str, tuple[tuple[str, ...], Callable[[], list[Path]]]] = {
-    "train": (("stages/train",), _sql),
-    "report": (("interfaces/report/build",), _report_files),
+def _glue(module: str, name: str) -> str:
+    """The source of a top-level function of a module, read statically (as the closure is)."""
+    text = module_file(module).read_text()
+    for node in ast.parse(text).body:
+        if isinstance(node, ast.FunctionDef) and node.name == name:
+            return ast.get_source_segment(text, node) or ""
+    raise KeyError(f"{module} has no function {name}")
+
+
+# (root modules, the files their code reads as its own, (module, function) of its shell)
+STEPS: dict[str, tuple[tuple[str, ...], Callable[[], list[Path]], tuple[tuple[str, str], ...]]] = {
+    "train": (("stages/train",), _sql, (("wiring/shells", "train_stage"),)),
+    "report": (("interfaces/report/build",), _report_files, ()),
 }
 
 
 def step_code(step: str) -> str:
-    """Fingerprint of the code of one of make's whole-dataset steps (STEPS)."""
-    roots, data = STEPS[step]
-    return fingerprint(roots, data())
+    """Fingerprint of the code of one of make's whole-dataset steps (STEPS): its closure, its
+    files and the source of its shell (which writes its outputs)."""
+    roots, data, glue = STEPS[step]
+    h = hashlib.sha256(fingerprint(roots, data()).encode())
+    for module, name in glue:
+        h.update(f"{module}:{name}\0{_glue(module, name)}".encode())
+    return h.hexdigest()[:16] if glue else fingerprint(roots, data())
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ from pipeline.interfaces.nav2 import (
 from pipeline.model.costs import CostLookup
 from pipeline.model.planner import arc_time_s
 from pipeline.model.world import World, parse_world
-from pipeline.stages.train import train_all
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
 from tests.foxglove_js import installed, read_with_foxglove
 
@@ -121,7 +121,7 @@ def lobby_lookup(small_dataset: DataPaths, tmp_path_factory: pytest.TempPathFact
     root = tmp_path_factory.mktemp("nav2") / "lobby"
     shutil.copytree(small_dataset.root, root, ignore=shutil.ignore_patterns("raw"))
     dp = le.write_dataset(root)
-    train_all(dp)
+    train_stage(dp)
     return dp
 
 

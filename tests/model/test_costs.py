@@ -16,7 +16,9 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats import db
 from pipeline.model import costs
 from pipeline.model.costs import FEATURES, CostLookup, Situation
+from pipeline.model.settings import TrainingSettings
 from pipeline.stages import train
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
 
 WED_NOON = datetime(2025, 3, 12, 12, 0)
@@ -27,7 +29,7 @@ def trained(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> tuple[DataPaths, dict[int, train.FittedTree]]:
     dp = le.write_dataset(tmp_path_factory.mktemp("lobby"))
-    train.train_all(dp, min_events=25, seed=0)
+    train_stage(dp, TrainingSettings(min_events=25, seed=0))
     training = db.query(dp, "training_set", min_events=25, half_life_days=None)
     return dp, train.fit_all(training, one_se=False, seed=0, folds=10)
 

@@ -12,8 +12,9 @@ import pytest
 from pipeline.core.errors import SitcostError
 from pipeline.model.costs import CostLookup
 from pipeline.model.planner import MODES, NoRoute, Planner
+from pipeline.model.settings import TrainingSettings
 from pipeline.model.world import load_world
-from pipeline.stages import train
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
 from tests.model.test_site import one_way_site
 
@@ -25,7 +26,7 @@ BYPASS = [50, 51, 52, 53]
 @pytest.fixture(scope="module")
 def planner(tmp_path_factory: pytest.TempPathFactory) -> Planner:
     dp = le.write_dataset(tmp_path_factory.mktemp("lobby"))
-    train.train_all(dp, min_events=25, seed=0)
+    train_stage(dp, TrainingSettings(min_events=25, seed=0))
     return Planner(le.world(), CostLookup.load(dp.costs), speed_cm_s=35.0)
 
 
@@ -124,7 +125,7 @@ def test_bad_requests_raise_no_route(planner: Planner) -> None:
 @pytest.fixture(scope="module")
 def pooled_planners(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Planner]:
     dp = le.write_dataset(tmp_path_factory.mktemp("pooled"))
-    train.train_all(dp, min_events=25, seed=0, world=le.world())
+    train_stage(dp, TrainingSettings(min_events=25, seed=0), world=le.world())
     lookup = CostLookup.load(dp.costs)
     return {m: Planner(le.world(), lookup, speed_cm_s=35.0, mode=m) for m in MODES}
 

@@ -36,7 +36,7 @@ from pipeline.stages.simulate import (
     sampled_state,
     simulate_trace,
 )
-from pipeline.stages.train import train_all
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events
 
 RECIPE = """
@@ -369,7 +369,7 @@ def test_desired_headings_follow_the_route_and_lead_back() -> None:
 def test_a_learned_planner_colours_the_map_by_cost_class(tmp_path: Path) -> None:
     # the loop's runs are planned with the lookup: their /viz/map shows its weights at the start
     dp = lobby_events.write_dataset(tmp_path / "lobby")
-    train_all(dp)
+    train_stage(dp)
     world = load_world("wean-lobby")
     planner = Planner(world, CostLookup.load(dp.costs))
     run = RunSpec("learned", "t", "wean-lobby", LOBBY_SEED, MONDAY.replace(hour=12, minute=15))

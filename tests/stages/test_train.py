@@ -17,6 +17,8 @@ from pipeline.formats import compact, db
 from pipeline.model import costs
 from pipeline.model.costs import FEATURES, CostLookup, Situation, TrainingSettings
 from pipeline.stages import train
+from pipeline.stages.train import leaves, trees
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
 
 WED_NOON = datetime(2025, 3, 12, 12, 0)
@@ -64,18 +66,18 @@ def test_pruning_leaves_small_trees(fitted: dict[int, train.FittedTree]) -> None
 
 def test_own_pruning_matches_scikit_learn(training: pl.DataFrame) -> None:
     X, y, w = arc_data(training, 12)
-    Xm = train._matrix(X, train.category_orders(X, y, w))
-    full = train._tree(0).fit(Xm, y, sample_weight=w)
-    alphas = train._candidates(full.cost_complexity_pruning_path(Xm, y, sample_weight=w).ccp_alphas)
-    sk_leaves = [train._tree(0, a).fit(Xm, y, sample_weight=w).get_n_leaves() for a in alphas]
+    Xm = trees._matrix(X, train.category_orders(X, y, w))
+    full = trees._tree(0).fit(Xm, y, sample_weight=w)
+    alphas = trees._candidates(full.cost_complexity_pruning_path(Xm, y, sample_weight=w).ccp_alphas)
+    sk_leaves = [trees._tree(0, a).fit(Xm, y, sample_weight=w).get_n_leaves() for a in alphas]
     assert train.subtree_leaves(full, alphas).tolist() == sk_leaves
     test = np.arange(y.size) % 4 == 0
-    fold = train._tree(0).fit(Xm[~test], y[~test], sample_weight=w[~test])
+    fold = trees._tree(0).fit(Xm[~test], y[~test], sample_weight=w[~test])
     mine = train.heldout_mse(fold, alphas, Xm[test], y[test], w[test])
     brute = [
         np.average(
             (
-                train._tree(0, a).fit(Xm[~test], y[~test], sample_weight=w[~test]).predict(Xm[test])
+                trees._tree(0, a).fit(Xm[~test], y[~test], sample_weight=w[~test]).predict(Xm[test])
                 - y[test]
             )
             ** 2,
@@ -121,9 +123,9 @@ def test_nominal_split_is_a_category_set() -> None:
 
 
 def test_train_all_is_reproducible_and_reports(dp: DataPaths, tmp_path: Path) -> None:
-    first = train.train_all(dp, min_events=25, seed=0)
+    first = train_stage(dp, TrainingSettings(min_events=25, seed=0))
     snapshot = {p: p.read_bytes() for p in first.files}
-    again = train.train_all(dp, min_events=25, seed=0)
+    again = train_stage(dp, TrainingSettings(min_events=25, seed=0))
     assert again == first
     assert {p: p.read_bytes() for p in again.files} == snapshot
     assert (
@@ -139,14 +141,14 @@ def test_train_all_is_reproducible_and_reports(dp: DataPaths, tmp_path: Path) ->
 
 
 def test_fewer_trees_remove_stale_tree_files(dp: DataPaths) -> None:
-    train.train_all(dp, min_events=25)
-    result = train.train_all(dp, min_events=200)
+    train_stage(dp, TrainingSettings(min_events=25))
+    result = train_stage(dp, TrainingSettings(min_events=200))
     assert sorted(p.name for p in dp.trees.glob("*.json")) == ["arc-12.json", "arc-13.json"]
     assert result.arcs_with_trees == 2
 
 
 def test_age_weighting_changes_the_sample_weights(dp: DataPaths) -> None:
-    result = train.train_all(dp, min_events=200, half_life_days=3.0)
+    result = train_stage(dp, TrainingSettings(min_events=200, half_life_days=3.0))
     doc = orjson.loads((dp.trees / "arc-12.json").read_bytes())
     assert result.arcs_with_trees == 2
     assert doc["nodes"]["sample_weight"][0] < doc["nodes"]["events"][0]  # support >= 1 each
@@ -183,7 +185,7 @@ def _trained(root: Path, df: pl.DataFrame) -> DataPaths:
         part = part.with_columns(event=pl.int_range(part.height, dtype=pl.Int32))
         tables.write_partition("events", dp.events, str(trace), part.select(names))
     compact.compact(dp)
-    train.train_all(dp, min_events=25, seed=0, world=le.world())
+    train_stage(dp, TrainingSettings(min_events=25, seed=0), world=le.world())
     return dp
 
 
@@ -209,7 +211,7 @@ def test_a_pooled_row_states_each_bound_once(pooled: DataPaths) -> None:
     for r in rows:
         for f in costs.NUMERIC:
             assert r["rule"].count(f"{f} >") <= 1 and r["rule"].count(f"{f} <=") <= 1, r["rule"]
-        assert r["rule"] == train._rule(r)
+        assert r["rule"] == leaves.rule_text(r)
 
 
 def test_sparse_arcs_are_shrunk_toward_their_group(pooled: DataPaths) -> None:
@@ -245,12 +247,14 @@ def test_settings_travel_with_the_lookup(pooled: DataPaths, tmp_path: Path) -> N
     flat = DataPaths(tmp_path)
     shutil.copytree(pooled.events, flat.events)
     compact.compact(flat)  # staging copied in: its first compaction reads it all
-    train.train_all(flat, min_events=25, prior="flat", world=le.world())
+    train_stage(flat, TrainingSettings(min_events=25, prior="flat"), world=le.world())
     lookup = CostLookup.load(flat.costs)
     assert lookup.settings == TrainingSettings(min_events=25, prior="flat")
     got = lookup.weights(Situation(WED_9, 35.0, -1, "O4"), [40, 2])
     assert got.weights[40] == 1.0 and got.no_tree == (40,) and got.levels[40] == "default"
-    train.train_all(flat, min_events=25)  # no traces, no world: the prior is flat, and says so
+    train_stage(
+        flat, TrainingSettings(min_events=25)
+    )  # no traces, no world: the prior is flat, and says so
     assert CostLookup.load(flat.costs).settings == TrainingSettings(min_events=25, prior="flat")
 
 

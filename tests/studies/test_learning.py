@@ -18,9 +18,9 @@ from pipeline.model import clock
 from pipeline.model.costs import CostLookup
 from pipeline.model.datasets import RunSpec
 from pipeline.model.planner import Planner
+from pipeline.model.settings import TrainingSettings
 from pipeline.model.world import World, load_world
 from pipeline.stages.simulate import run_draws, simulate_run, simulate_trace
-from pipeline.stages.train import train_all
 from pipeline.studies.evaluate import all_true_events, true_events, truth_rows
 from pipeline.studies.learning import (
     ORDER,
@@ -47,11 +47,12 @@ from pipeline.studies.learning import (
     true_model,
 )
 from pipeline.wiring.run import Settings, process_traces
+from pipeline.wiring.shells import train_stage
 
 
 @pytest.fixture(scope="module")
 def trained(small_dataset: DataPaths) -> DataPaths:
-    train_all(small_dataset, min_events=5)
+    train_stage(small_dataset, TrainingSettings(min_events=5))
     return small_dataset
 
 

@@ -7,14 +7,15 @@ from pathlib import Path
 from pipeline.formats.trace import read_trace
 from pipeline.model.costs import CostLookup
 from pipeline.model.datasets import load_recipe
-from pipeline.stages.train import train_all
+from pipeline.model.settings import TrainingSettings
 from pipeline.studies.loop import learning_loop
+from pipeline.wiring.shells import train_stage
 from tests.data import processed
 
 
 def test_a_round_adds_traces_planned_with_learned_costs(small_raw: Path, tmp_path: Path) -> None:
     dp = processed(small_raw, tmp_path / "d", 4)
-    train_all(dp, min_events=5)
+    train_stage(dp, TrainingSettings(min_events=5))
     before = dp.costs.read_bytes()
     recipe = load_recipe("default")
     rounds = learning_loop(dp, recipe, rounds=1, per_round=2)

@@ -22,9 +22,9 @@ from pipeline.core import tables
 from pipeline.core.errors import ClusterError
 from pipeline.core.manifest import Manifest, read_manifest
 from pipeline.core.paths import DataPaths
-from pipeline.stages import train
 from pipeline.wiring import cluster, index, run
 from pipeline.wiring.run import STAGES, Settings, process_traces
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
 
 # Workers unpickle the kill plugin by value: this module is not importable in their processes.
@@ -236,7 +236,7 @@ def test_task_key_names_the_trace_and_follows_file_and_settings(
 def test_training_on_the_cluster_writes_the_same_files(tmp_path: Path, address: str) -> None:
     a = le.write_dataset(tmp_path / "a")
     b = le.write_dataset(tmp_path / "b")
-    train.train_all(a)
+    train_stage(a)
     cluster.train_on_cluster(b, address)
     want = output_files(a.models)
     assert any(k.startswith("trees/") for k in want)

@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.core import paths
 from pipeline.wiring import fingerprint as fp
-from pipeline.wiring.run import STAGES, Settings, stage_code
+from pipeline.wiring.shells import STAGES, Settings, stage_code
 
 
 @pytest.fixture
@@ -55,7 +55,8 @@ def changed_by(path: Path) -> set[str]:
         ("core/tables", {"ingest", "viterbi", "traversals"}),
         ("model/planner", set()),
         ("studies/learning", set()),
-        ("stages/train", set()),
+        ("stages/train/trees", set()),
+        ("stages/simulate/run", set()),
         ("interfaces/report/build", set()),
     ],
 )
@@ -87,7 +88,8 @@ def test_keys_are_stable_and_settings_still_count() -> None:
 @pytest.mark.parametrize(
     ("source", "steps"),
     [
-        ("pipeline/stages/train.py", {"train", "report"}),  # the report imports studies.learning
+        ("pipeline/stages/train/pooling.py", {"train", "report"}),  # the report imports studies.learning
+        ("pipeline/stages/train/__init__.py", {"train", "report"}),
         ("pipeline/model/costs.py", {"train", "report"}),  # the lookup's table and settings
         ("sql/training_set.sql", {"train", "report"}),
         ("pipeline/interfaces/report/svg.py", {"report"}),

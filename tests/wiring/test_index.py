@@ -15,7 +15,7 @@ from pipeline.core.manifest import Manifest, read_manifest, write_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats.trace import read_trace
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import index, run
+from pipeline.wiring import index, run, shells
 from pipeline.wiring.run import Settings, process_traces
 from tests.hostile import rewrite_trace
 
@@ -63,7 +63,7 @@ def test_a_copied_data_root_is_checked_the_slow_way_once(
 
 def test_what_the_index_calls_up_to_date_process_trace_leaves_alone(indexed: DataPaths) -> None:
     for f in _files(indexed):
-        assert run.process_trace(indexed, f, Settings()) == []
+        assert shells.process_trace(indexed, f, Settings()) == []
 
 
 def test_a_changed_raw_file_is_processed_again(indexed: DataPaths) -> None:
@@ -173,7 +173,7 @@ def test_a_rejection_for_a_vanished_input_gets_no_row(indexed: DataPaths) -> Non
     assert m is not None
     write_manifest(indexed, Manifest("traversals", trace, "rejected", "gone", key=""))
     assert _stale(indexed) == [trace]
-    row = run.index_row(indexed, _files(indexed)[0], Settings(), [], "-")
+    row = shells.index_row(indexed, _files(indexed)[0], Settings(), [], "-")
     assert row is None  # a keyless manifest is no verdict: never taken as up to date
     _run(indexed)
     assert read_manifest(indexed, "traversals", trace) == m and _stale(indexed) == []
@@ -222,7 +222,7 @@ def test_the_run_checker_sees_what_verdict_sees(indexed: DataPaths) -> None:
     # the packed stats and verdicts of index.files / index.stats / index.verdict
     rows = index.read(indexed)
     check = index.Checker(indexed)
-    keys = run.settings_keys(Settings())
+    keys = shells.settings_keys(Settings())
     trace = _files(indexed)[1].stem
     _alter("events")(indexed, trace)
     for f in _files(indexed):

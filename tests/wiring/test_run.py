@@ -152,8 +152,9 @@ def test_a_hostile_file_name_is_a_safe_partition_in_every_view(
     small_raw: Path, tmp_path: Path, stem: str
 ) -> None:
     from pipeline.interfaces.sql_shell import open_readonly
+    from pipeline.model.settings import TrainingSettings
     from pipeline.stages.ingest import trace_id
-    from pipeline.stages.train import train_all
+    from pipeline.wiring.shells import train_stage
 
     dp = _hostile_dataset(small_raw, tmp_path / "d", stem)
     ran = process_traces(dp, sorted(dp.raw.glob("*.mcap")), Settings(), progress=False)
@@ -169,14 +170,15 @@ def test_a_hostile_file_name_is_a_safe_partition_in_every_view(
     for layer in ("staging", "compacted"):
         got = db.connect(dp, layer).sql("select distinct trace from steps order by 1").fetchall()
         assert got == sorted((t,) for t in ids.values())
-    assert train_all(dp, min_events=2, folds=2).arcs_with_trees > 0
+    assert train_stage(dp, TrainingSettings(min_events=2, folds=2)).arcs_with_trees > 0
 
 
 def test_a_hostile_name_rejected_alone_does_not_stop_training(
     small_raw: Path, tmp_path: Path
 ) -> None:
+    from pipeline.model.settings import TrainingSettings
     from pipeline.stages.ingest import trace_id
-    from pipeline.stages.train import train_all
+    from pipeline.wiring.shells import train_stage
 
     dp = _hostile_dataset(small_raw, tmp_path / "d", "fine")
     (dp.raw / "bad\\name.mcap").write_text("not a log\n")  # the only entry of rejects
@@ -185,7 +187,9 @@ def test_a_hostile_name_rejected_alone_does_not_stop_training(
     assert {(m.trace, m.stage): m.status for m in ran}[(bad, "ingest")] == "rejected"
     got = db.connect(dp).sql("select file, trace, stage from rejects").fetchall()
     assert got == [("raw/bad\\name.mcap", bad, "ingest")]
-    assert train_all(dp, min_events=2, folds=2).arcs_with_trees > 0  # old: DuckDB traceback
+    assert (
+        train_stage(dp, TrainingSettings(min_events=2, folds=2)).arcs_with_trees > 0
+    )  # old: DuckDB traceback
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="needs make")

@@ -15,7 +15,12 @@ from pipeline.stages.simulate.environment import (
     task_stops,
 )
 from pipeline.stages.simulate.messages import step_messages, viz_messages
-from pipeline.stages.simulate.pilot import desired_headings, kinematics, sparse_belief
+from pipeline.stages.simulate.pilot import (
+    desired_headings,
+    kinematics,
+    sparse_belief,
+    updated_belief,
+)
 from pipeline.stages.simulate.routes import (
     ExploringRoutes,
     RouteError,
@@ -46,6 +51,7 @@ __all__ = [
     "sparse_belief",
     "step_messages",
     "task_stops",
+    "updated_belief",
     "viz_messages",
     "write_trace",
 ]

@@ -16,9 +16,9 @@ import pytest
 
 from pipeline.core.paths import DataPaths
 from pipeline.interfaces.report.build import build_report
-from pipeline.stages.train import train_all
 from pipeline.studies.evaluate import evaluate_recovery
 from pipeline.studies.learning import learning_report
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events
 
 REPORTS = ("recovery", "learning", "grid")
@@ -63,7 +63,7 @@ def trained_small(small_dataset: DataPaths, tmp_path_factory: pytest.TempPathFac
     root = tmp_path_factory.mktemp("report-data") / "small"
     shutil.copytree(small_dataset.root, root)
     dp = lobby_events.write_dataset(root)
-    train_all(dp)
+    train_stage(dp)
     return dp
 
 
