@@ -113,7 +113,7 @@ def _has_bokeh() -> bool:
     return importlib.util.find_spec("bokeh") is not None
 
 
-def dashboard_link(client: Client) -> str | None:
+def _dashboard_link(client: Client) -> str | None:
     """The scheduler's dashboard URL, or None when it has none (bokeh not installed there)."""
     if not client.run_on_scheduler(_has_bokeh):  # type: ignore[no-untyped-call]
         return None
@@ -134,7 +134,7 @@ def _versions(packages: tuple[str, ...]) -> dict[str, str]:
     return out
 
 
-def code_fingerprint() -> str:
+def _code_fingerprint() -> str:
     """A hash of the sources of the modules the tasks run, of the schemas they write to and of
     the SQL they run (the training queries run on a worker)."""
     data = [*paths.SCHEMAS.rglob("*.json"), *paths.SQL.glob("*.sql")]
@@ -142,7 +142,7 @@ def code_fingerprint() -> str:
 
 
 # This process's fingerprint, taken when it imported the pipeline (a worker: on its first task).
-CODE = code_fingerprint()
+CODE = _code_fingerprint()
 
 
 def _code() -> str:
@@ -246,7 +246,7 @@ def process_traces_on_cluster(
         rows, stale, redo = run.check_index(dp, todo, settings, gone)
         n = check_workers(client, dp, todo)
         if progress:
-            link = dashboard_link(client)
+            link = _dashboard_link(client)
             print(
                 f"dask: {client.scheduler_info()['address']}, {n} workers, {len(todo)} traces; "
                 f"dashboard {link or 'none (bokeh is not installed on the scheduler)'}",

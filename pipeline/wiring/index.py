@@ -2,7 +2,7 @@
 checks an unchanged trace by a few stats instead of reading its manifests and partitions.
 
 ``<root>/manifests/processed.parquet`` (replaced atomically, whole), one row per trace that
-``run.process_trace`` left at a fixed point (a second call would do nothing): its raw file's
+``shells.process_trace`` left at a fixed point (a second call would do nothing): its raw file's
 absolute path and key, the three stages' settings keys, the stored world its later stages
 read, and the (size, mtime_ns, inode) of every file process_trace decides from: its three
 manifests, its partitions and that world. A trace is up to date when all of these are what the
@@ -30,7 +30,7 @@ from pipeline.core.paths import DataPaths
 from pipeline.core.tables import PART
 
 FORMAT = "2"
-# the partitions process_trace decides from (run._OUTPUTS: it reruns a stage whose are gone)
+# the partitions process_trace decides from (shells._OUTPUTS: it reruns a stage whose are gone)
 TABLES = ("traces", "steps", "beliefs", "viterbi", "events")
 STAGES = ("ingest", "viterbi", "traversals")
 _MISSING = (-1, -1, -1)
@@ -49,7 +49,7 @@ _SCHEMA = pa.schema(
 class Row(NamedTuple):  # a tuple: 100,000 of them are made in a blink, a dataclass's are not
     trace: str
     raw: str  # the input file's absolute path
-    raw_key: str  # run.file_key of it
+    raw_key: str  # shells.file_key of it
     settings: str  # the stages' settings keys
     world: str  # the stored world file the later stages read; "" for none
     stats: bytes  # (size, mtime_ns, inode) of files(), packed

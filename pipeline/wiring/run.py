@@ -47,7 +47,6 @@ __all__ = [
     "Settings",
     "check_index",
     "compact_tables",
-    "default_jobs",
     "local_mapper",
     "process_traces",
     "prune_vanished",
@@ -286,10 +285,6 @@ def compact_tables(
             flush=True,
         )
     return res
-
-
-def default_jobs() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
 
 
 def simulate_runs(

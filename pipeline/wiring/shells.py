@@ -147,7 +147,7 @@ def _outputs_present(dp: DataPaths, m: Manifest) -> bool:
     return all(tables.partition_file(getattr(dp, t), m.trace).exists() for t in _OUTPUTS[m.stage])
 
 
-def world_print(dp: DataPaths, trace: str) -> str | None:
+def _world_print(dp: DataPaths, trace: str) -> str | None:
     """A fingerprint of the world a robot trace's later stages read: "missing" when nothing is
     stored under its hash, None when what is stored does not give that hash (altered), else the
     hash (content-addressed: the name says what is inside). "-" for other kinds of trace."""
@@ -254,7 +254,7 @@ def _process_trace(
     m = read_manifest(dp, "ingest", trace)
     # a stage reruns when its key changed, its outputs are gone, or a stage before it reran
     rerun = force or not (_fresh(m, key) and m is not None and _outputs_present(dp, m))
-    world = world_print(dp, trace) if not rerun and m is not None and m.usable else ""
+    world = _world_print(dp, trace) if not rerun and m is not None and m.usable else ""
     if rerun or world in (None, "missing"):  # a removed or altered world: restore it
         m = ingest_trace(file, dp, settings.max_inflate)
         # a file removed while it was read is no verdict on it: no key, so it is read again
@@ -262,7 +262,7 @@ def _process_trace(
         m = Manifest(m.stage, m.trace, m.status, m.reason, m.rows, key if final else "")
         write_manifest(dp, m)
         ran.append(m)
-        world = world_print(dp, trace) if m.usable else ""
+        world = _world_print(dp, trace) if m.usable else ""
         rerun = True
     assert m is not None
     # the later stages read the stored world: a rejection for want of it is retried once it is

@@ -88,7 +88,10 @@ def test_keys_are_stable_and_settings_still_count() -> None:
 @pytest.mark.parametrize(
     ("source", "steps"),
     [
-        ("pipeline/stages/train/pooling.py", {"train", "report"}),  # the report imports studies.learning
+        (
+            "pipeline/stages/train/pooling.py",
+            {"train", "report"},
+        ),  # the report imports studies.learning
         ("pipeline/stages/train/__init__.py", {"train", "report"}),
         ("pipeline/model/costs.py", {"train", "report"}),  # the lookup's table and settings
         ("sql/training_set.sql", {"train", "report"}),
@@ -117,3 +120,44 @@ def test_a_make_step_stamp_changes_with_the_code_of_that_step(
     path.write_bytes(path.read_bytes() + edit)
     after = codes()
     assert {step for step in fp.STEPS if before[step] != after[step]} == steps
+
+
+def test_a_package_counts_as_its_init_and_a_module_as_its_packages_too(sources: Path) -> None:
+    got = fp.closure(("stages/train/pooling",))
+    # importing stages.train.pooling runs stages/__init__ and stages/train/__init__, which
+    # imports every module of the train package
+    assert {"stages", "stages/train", "stages/train/lookup", "stages/train/trees"} <= set(got)
+    assert (
+        fp.module_file("stages/train") == sources / "pipeline" / "stages" / "train" / "__init__.py"
+    )
+    assert "stages/viterbi" not in got and "wiring/shells" not in got
+
+
+def test_relative_imports_are_followed(sources: Path) -> None:
+    probe = sources / "pipeline" / "stages" / "train" / "probe.py"
+    probe.write_text("from . import trees\nfrom ..viterbi import viterbi_paths\n")
+    fp._imports.cache_clear()
+    try:
+        got = fp.closure(("stages/train/probe",))
+    finally:
+        fp._imports.cache_clear()
+    assert {"stages/train/trees", "stages/viterbi", "model/pomdp"} <= set(got)
+
+
+def test_the_train_stamp_changes_with_the_shell_that_writes_the_lookup(sources: Path) -> None:
+    """train_stage (wiring/shells.py) writes what training returns: an edit inside it changes
+    the train step's code; one elsewhere in the module leaves it alone."""
+    shells = sources / "pipeline" / "wiring" / "shells.py"
+    text = shells.read_text()
+
+    def train_code() -> str:
+        fp.closure.cache_clear()
+        return fp.step_code("train")
+
+    before = train_code()
+    shells.write_text(text + "\n# edited\n")
+    assert train_code() == before
+    body = "    s = settings or TrainingSettings()\n"
+    assert body in text
+    shells.write_text(text.replace(body, body + "    # edited\n"))
+    assert train_code() != before

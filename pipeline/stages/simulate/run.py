@@ -103,7 +103,7 @@ class Outcome:
     failed_leg: int = -1
 
 
-def make_leg(
+def _make_leg(
     model: Model, index: int, start: str, goal: str, when: datetime, plan_route: RoutePlanner
 ) -> Leg:
     route = [int(a) for a in plan_route(model.world, start, goal, when)]
@@ -114,7 +114,7 @@ def make_leg(
     return Leg(index, goal, goal_cell, route, nodes, votes, cap=int(6 * length + 50))
 
 
-def completed_arc(leg: Leg, model: Model, belief: np.ndarray, progress: int) -> int:
+def _completed_arc(leg: Leg, model: Model, belief: np.ndarray, progress: int) -> int:
     """Route progress: index of the furthest route node reached by the most likely state's cell."""
     cell = int(model.state_cell[int(np.argmax(belief))])
     node = model.cell_node[cell]
@@ -127,7 +127,7 @@ def completed_arc(leg: Leg, model: Model, belief: np.ndarray, progress: int) -> 
     return progress
 
 
-def run_steps(
+def _run_steps(
     model: Model,
     run: RunSpec,
     rng: np.random.Generator,
@@ -151,7 +151,7 @@ def run_steps(
     prior[first : first + n_head] = 1.0 / n_head
     post = prior * model.obs_lik[:, obs]
     belief = post / post.sum()
-    leg = make_leg(model, 0, stops[0], stops[1], run.start, plan_route)
+    leg = _make_leg(model, 0, stops[0], stops[1], run.start, plan_route)
     t_ns, prior_arc, progress, leg_steps = start_ns, -1, 0, 0
     slow0 = float(env.cell_slowdowns(run.start)[start_cell])
     yield Step(0, t_ns, STOP, obs, *sparse_belief(belief), leg, prior_arc, 0.0, s, slow0)
@@ -171,7 +171,7 @@ def run_steps(
             action, speed, slow, world.robot.turn_s, world.robot.stop_s, rng, step_m, turn
         )
         t_ns += round(dur * 1e9)
-        new_progress = completed_arc(leg, model, belief, progress)
+        new_progress = _completed_arc(leg, model, belief, progress)
         if new_progress > progress:
             progress, prior_arc = new_progress, leg.route[new_progress - 1]
         yield Step(
@@ -185,7 +185,7 @@ def run_steps(
             if leg.index + 2 >= len(stops):
                 return
             when = clock.local_datetime(t_ns, tz)
-            leg = make_leg(model, leg.index + 1, leg.goal, stops[leg.index + 2], when, plan_route)
+            leg = _make_leg(model, leg.index + 1, leg.goal, stops[leg.index + 2], when, plan_route)
             progress, leg_steps = 0, 0
         elif leg_steps >= leg.cap:
             outcome.failed_leg = leg.index
@@ -228,7 +228,7 @@ def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> Simula
     if run.stops is not None:
         stops = list(run.stops)
     outcome = Outcome()
-    steps = list(run_steps(model, run, rng, stops, speed, env, planner, outcome))
+    steps = list(_run_steps(model, run, rng, stops, speed, env, planner, outcome))
     start_ns = clock.utc_ns(run.start, world.timezone)
     extra = _extra(run, planner, speed, env, stops)
     extra.update(
@@ -257,11 +257,11 @@ def simulate_run(run: RunSpec, plan_route: RoutePlanner | None = None) -> Simula
         extra=extra,
         timezone=world.timezone,
     )
-    weights = learned_weights(planner, run.start, stops[1])
+    weights = _learned_weights(planner, run.start, stops[1])
     return SimulatedRun(run, model, speed, steps, meta, weights)
 
 
-def learned_weights(planner: RoutePlanner, when: datetime, goal: str) -> dict[int, float] | None:
+def _learned_weights(planner: RoutePlanner, when: datetime, goal: str) -> dict[int, float] | None:
     """The arc weights of the situation at the start, when the planner is a learned one's
     ``plan_route`` (a bound method of an object with a ``lookup`` and ``situation_weights``)."""
     owner = getattr(planner, "__self__", None)

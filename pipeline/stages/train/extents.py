@@ -22,7 +22,7 @@ Days = frozenset[Any]  # day_of_week codes
 Extent = tuple[Span, Days]  # where a node's events are: along ct_s, and their days
 
 
-def node_extents(
+def _node_extents(
     fitted: FittedTree, X: pl.DataFrame, runs: np.ndarray
 ) -> tuple[list[Extent | None], np.ndarray, Any]:
     """Per node of a tree trained on X (events of ``runs``): where it answers (the root:
@@ -86,7 +86,7 @@ def extent_rows_with_paths(
     fitted: FittedTree, X: pl.DataFrame, w: np.ndarray, runs: np.ndarray
 ) -> tuple[list[dict[str, Any]], Any]:
     """Leaf rows of a tree (trained on X, w; each event's run in ``runs``) whose leaves answer
-    only where their events are (``node_extents``); elsewhere in a leaf's region the deepest
+    only where their events are (``_node_extents``); elsewhere in a leaf's region the deepest
     ancestor whose events are there answers (the root: everywhere). Each row names the node
     that answers it (``node``) and whether that is its leaf (``by_leaf``), with the events'
     decision paths (CSC, events x nodes), so a caller need not walk the tree again.
@@ -100,7 +100,7 @@ def extent_rows_with_paths(
     sides.
     """
     t = fitted.model.tree_
-    extents, parent, on_path = node_extents(fitted, X, runs)
+    extents, parent, on_path = _node_extents(fitted, X, runs)
     root = extents[0]
     assert root is not None
     every = root[1]

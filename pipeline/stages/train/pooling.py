@@ -35,7 +35,7 @@ from pipeline.stages.train.trees import MIN_LEAF, FittedTree, feature_ranges, fi
 GROUP_LEVELS = ("corridor", "type", "global")
 
 
-def group_key(arc: Arc, level: str) -> str:
+def _group_key(arc: Arc, level: str) -> str:
     """The group of ``arc`` at a level: 'door/A' (type/corridor), 'door' (type) or 'all'."""
     if level == "corridor":
         return f"{arc.type}/{arc.corridor}"
@@ -86,9 +86,11 @@ def _ratio_spread(
     return sigma2, max(tau2, floor), center
 
 
-def fit_group(events: pl.DataFrame, level: str, key: str, settings: TrainingSettings) -> GroupPrior:
+def _fit_group(
+    events: pl.DataFrame, level: str, key: str, settings: TrainingSettings
+) -> GroupPrior:
     """The tree of one group's events (ARC_SPECIFIC features left out) and its ratio spread."""
-    X = group_view(events.select(FEATURES))
+    X = _group_view(events.select(FEATURES))
     y = events["weight"].to_numpy().astype(np.float64)
     w = events["sample_weight"].to_numpy().astype(np.float64)
     tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
@@ -148,7 +150,7 @@ def _intersect(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any] | None:
 ARC_SPECIFIC = {"prior_arc": -1, "speed_cm_s": 0.0}  # held at these values in group trees
 
 
-def group_view(X: pl.DataFrame) -> pl.DataFrame:
+def _group_view(X: pl.DataFrame) -> pl.DataFrame:
     """X (the FEATURES columns) as a group tree sees it: ARC_SPECIFIC features held constant."""
     return X.with_columns(pl.lit(v, dtype=X[f].dtype).alias(f) for f, v in ARC_SPECIFIC.items())
 
@@ -174,7 +176,7 @@ def pooled_rows(
     g_idx = np.full(own.height, -1, dtype=np.int64)
     g_val = np.ones(own.height)
     for j, gr in g_rows.items():  # the rows partition the situations (the arc's events among them)
-        hit = in_row(gr, group_view(X))
+        hit = in_row(gr, _group_view(X))
         g_idx[hit], g_val[hit] = j, gr["weight"]
     ratio = y / g_val
     l_rows, in_ls, at_ls = _own_cells(X, w, own["trace"].to_numpy(), tree)
@@ -232,14 +234,14 @@ def group_priors(
     out: dict[int, GroupPrior] = {}
     for arc in sorted(world.arcs):
         for level in GROUP_LEVELS:
-            key = group_key(world.arcs[arc], level)
-            members = [a for a in sorted(world.arcs) if group_key(world.arcs[a], level) == key]
+            key = _group_key(world.arcs[arc], level)
+            members = [a for a in sorted(world.arcs) if _group_key(world.arcs[a], level) == key]
             others = sum(counts.get(a, 0) for a in members if a != arc)
             if others < settings.min_events:
                 continue
             if (level, key) not in fitted:
                 group = known.filter(pl.col("arc").is_in(members))
-                fitted[(level, key)] = fit_group(group, level, key, settings)
+                fitted[(level, key)] = _fit_group(group, level, key, settings)
             out[arc] = fitted[(level, key)]
             break
     return out

@@ -117,7 +117,7 @@ def _tree(seed: int, alpha: float = 0.0) -> DecisionTreeRegressor:
     )
 
 
-def collapse_alphas(model: DecisionTreeRegressor) -> tuple[np.ndarray, np.ndarray]:
+def _collapse_alphas(model: DecisionTreeRegressor) -> tuple[np.ndarray, np.ndarray]:
     """(c, parent) per node: the node is a leaf of the pruned subtree for c[t] <= alpha < c[parent].
 
     Weakest-link pruning as scikit-learn's (node risk = impurity x weight / root weight), done
@@ -172,7 +172,7 @@ def _interval_index(
 
 def subtree_leaves(model: DecisionTreeRegressor, alphas: np.ndarray) -> np.ndarray:
     """Leaves of the pruned subtree at each alpha (ascending)."""
-    c, parent = collapse_alphas(model)
+    c, parent = _collapse_alphas(model)
     i0, i1 = _interval_index(alphas, c, parent)
     diff = np.zeros(alphas.size + 1)
     np.add.at(diff, i0, 1.0)
@@ -184,7 +184,7 @@ def heldout_mse(
     model: DecisionTreeRegressor, alphas: np.ndarray, X: np.ndarray, y: np.ndarray, w: np.ndarray
 ) -> np.ndarray:
     """Weighted MSE on (X, y, w) of the model's pruned subtree at each alpha (ascending)."""
-    c, parent = collapse_alphas(model)
+    c, parent = _collapse_alphas(model)
     i0, i1 = _interval_index(alphas, c, parent)
     path = model.decision_path(X).tocoo()  # every (sample, node on its path)
     value = model.tree_.value[:, 0, 0]
