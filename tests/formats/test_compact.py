@@ -110,7 +110,9 @@ def test_a_killed_compaction_leaves_the_previous_version_readable(
         shutil.copy2(f, grown.raw / f.name)
     shutil.copy(raws[5], grown.raw / raws[0].name)
     for f in sorted(grown.raw.glob("*.mcap")):
-        shells.process_trace(grown, f, Settings())  # staging only: as a run killed before compacting
+        shells.process_trace(
+            grown, f, Settings()
+        )  # staging only: as a run killed before compacting
 
     def dies_halfway(fn: Any, items: list[Any]) -> list[Any]:
         for item in items[: len(items) // 2]:
