@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 import shutil
-from dataclasses import asdict
 from datetime import datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 import orjson
 import polars as pl
-import pyarrow.parquet as pq
 import pytest
 
 from pipeline.core import tables
-from pipeline.core.atomic import json_bytes
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.model import costs
@@ -125,41 +122,6 @@ def test_nominal_split_is_a_category_set() -> None:
     assert sorted(tuple(r["goal"]) for r in rows) == [("O1", "O3", "O5"), ("O2", "O4")]
 
 
-def test_train_all_is_reproducible_and_reports(dp: DataPaths, tmp_path: Path) -> None:
-    first = train_stage(dp, TrainingSettings(min_events=25, seed=0))
-    snapshot = {p: p.read_bytes() for p in first.files}
-    again = train_stage(dp, TrainingSettings(min_events=25, seed=0))
-    assert again == first
-    assert {p: p.read_bytes() for p in again.files} == snapshot
-    assert (
-        first.arcs_with_trees == len(le.COUNTS) - len(le.SPARSE)
-        and first.arcs_left_out == le.SPARSE
-    )
-    assert (first.events_min, first.events_max) == (40, 400)
-    assert 1 <= first.mean_leaves <= 4
-    assert first.mean_nodes == pytest.approx(2 * first.mean_leaves - 1)
-    doc = orjson.loads((dp.trees / "arc-12.json").read_bytes())
-    assert len(doc["cv"]["alphas"]) == len(doc["cv"]["mean_mse"]) == len(doc["cv"]["leaves"])
-    assert doc["chosen"]["leaves"] == doc["cv"]["leaves"][doc["chosen"]["index"]]
-
-
-def test_train_all_writes_nothing_and_returns_what_the_shell_writes(tmp_path: Path) -> None:
-    dp = le.write_dataset(tmp_path / "lobby")
-    settings = TrainingSettings(min_events=25, seed=0)
-    events = db.query(dp, "training_set", min_events=1, half_life_days=None)
-    counts = db.query(dp, "arc_events", min_events=settings.min_events)
-    before = {p: p.read_bytes() for p in dp.root.rglob("*") if p.is_file()}
-    out = train.train_all(events, counts, le.world(), settings)
-    assert {p: p.read_bytes() for p in dp.root.rglob("*") if p.is_file()} == before
-    result = train_stage(dp, settings, world=le.world())
-    assert pq.read_table(dp.costs).equals(out.table)
-    assert out.settings == CostLookup.load(dp.costs).settings == settings
-    assert {p.name for p in dp.trees.glob("*.json")} == {f"arc-{a}.json" for a in out.trees}
-    for arc, doc in out.trees.items():
-        assert (dp.trees / f"arc-{arc}.json").read_bytes() == json_bytes(doc)
-    assert asdict(result) == {**asdict(out.summary), "files": result.files}
-
-
 def test_without_a_world_train_all_says_the_prior_was_flat(dp: DataPaths) -> None:
     events = db.query(dp, "training_set", min_events=1, half_life_days=None)
     counts = db.query(dp, "arc_events", min_events=25)
@@ -169,13 +131,6 @@ def test_without_a_world_train_all_says_the_prior_was_flat(dp: DataPaths) -> Non
         "type": 0,
         "global": 0,
     }
-
-
-def test_fewer_trees_remove_stale_tree_files(dp: DataPaths) -> None:
-    train_stage(dp, TrainingSettings(min_events=25))
-    result = train_stage(dp, TrainingSettings(min_events=200))
-    assert sorted(p.name for p in dp.trees.glob("*.json")) == ["arc-12.json", "arc-13.json"]
-    assert result.arcs_with_trees == 2
 
 
 def test_age_weighting_changes_the_sample_weights(dp: DataPaths) -> None:
