@@ -43,6 +43,7 @@ import pyarrow.parquet as pq
 from pipeline.core import tables
 from pipeline.core.atomic import replacing, write_atomic
 from pipeline.core.errors import LookupFileError, SchemaError
+from pipeline.model.settings import PRIORS as PRIORS
 from pipeline.model.settings import TrainingSettings as TrainingSettings
 
 NUMERIC = ("ct_s", "speed_cm_s", "year", "month", "date")

@@ -2,7 +2,7 @@
 
 A stage's code is its root modules and every ``pipeline`` module they import, directly or
 through each other (read statically from the sources, imports inside functions included; a
-package counts as its ``__init__`` and a module as its packages' too, which run on import),
+package imported by name counts as its ``__init__``, a module inside it as that module alone),
 plus the data files its code reads as part of itself (the MCAP channel schemas for ingest).
 Editing any of them changes the key, so the stage reruns; editing a module the stage does not
 import leaves it alone. The whole-dataset steps that make runs (training, the report) get the
@@ -34,13 +34,6 @@ def _is_package(module: str) -> bool:
     return not (paths.PACKAGE / f"{module}.py").is_file()
 
 
-def _packages(module: str) -> list[str]:
-    """The packages above a module inside pipeline/, whose __init__ runs when it is imported
-    ("stages/train/trees": "stages", "stages/train")."""
-    parts = module.split("/")
-    return ["/".join(parts[:i]) for i in range(1, len(parts))]
-
-
 def _statements(body: list[ast.stmt]) -> Iterator[ast.AST]:
     """The statements of a body and of the bodies nested in them (an import is a statement:
     the expressions, most of a tree's nodes, need no visit)."""
@@ -57,7 +50,7 @@ def _imports(module: str) -> frozenset[str]:
     """The pipeline modules one module's source imports (at top level or inside functions)."""
     tree = ast.parse(module_file(module).read_bytes(), filename=str(module_file(module)))
     here = module if _is_package(module) else module.rpartition("/")[0]
-    found: set[str] = set(_packages(module))
+    found: set[str] = set()
     for node in _statements(tree.body):
         names: list[str] = []
         if isinstance(node, ast.ImportFrom):

@@ -122,15 +122,15 @@ def test_a_make_step_stamp_changes_with_the_code_of_that_step(
     assert {step for step in fp.STEPS if before[step] != after[step]} == steps
 
 
-def test_a_package_counts_as_its_init_and_a_module_as_its_packages_too(sources: Path) -> None:
-    got = fp.closure(("stages/train/pooling",))
-    # importing stages.train.pooling runs stages/__init__ and stages/train/__init__, which
-    # imports every module of the train package
-    assert {"stages", "stages/train", "stages/train/lookup", "stages/train/trees"} <= set(got)
-    assert (
-        fp.module_file("stages/train") == sources / "pipeline" / "stages" / "train" / "__init__.py"
-    )
-    assert "stages/viterbi" not in got and "wiring/shells" not in got
+def test_a_package_counts_as_its_init_and_its_modules_as_themselves(sources: Path) -> None:
+    # the train step's root is the package: its __init__ imports every module of it
+    whole = fp.closure(("stages/train",))
+    assert {"stages/train", "stages/train/lookup", "stages/train/trees"} <= set(whole)
+    assert fp.module_file("stages/train") == sources / "pipeline/stages/train/__init__.py"
+    # a module of it is what it imports: editing the lookup does not touch the trees' closure
+    part = fp.closure(("stages/train/trees",))
+    assert "stages/train/trees" in part and "stages/train/lookup" not in part
+    assert "stages/train" not in part and "stages/viterbi" not in part
 
 
 def test_relative_imports_are_followed(sources: Path) -> None:
