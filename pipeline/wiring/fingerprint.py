@@ -85,10 +85,11 @@ def closure(roots: tuple[str, ...]) -> tuple[str, ...]:
 def fingerprint(
     roots: tuple[str, ...],
     data: Iterable[Path] = (),
-    functions: Iterable[Callable[..., object]] = (),
+    functions: Iterable[Callable[..., object] | tuple[str, str]] = (),
 ) -> str:
     """16 hex digits of SHA-256 over the sources of ``closure(roots)``, the ``data`` files and
-    the source of ``functions`` (stage glue that lives in a module shared with other code)."""
+    the source of ``functions`` (stage glue that lives in a module shared with other code: a
+    function, or (module, name) of a top-level function read from its source file)."""
     h = hashlib.sha256()
     for mod in closure(roots):
         h.update(f"{mod}\0".encode())
@@ -97,7 +98,10 @@ def fingerprint(
         h.update(f"{f.parent.name}/{f.name}\0".encode())
         h.update(f.read_bytes())
     for fn in functions:
-        h.update(f"{fn.__qualname__}\0{inspect.getsource(fn)}".encode())
+        if isinstance(fn, tuple):
+            h.update(f"{fn[0]}:{fn[1]}\0{_glue(*fn)}".encode())
+        else:
+            h.update(f"{fn.__qualname__}\0{inspect.getsource(fn)}".encode())
     return h.hexdigest()[:16]
 
 
@@ -131,10 +135,7 @@ def step_code(step: str) -> str:
     """Fingerprint of the code of one of make's whole-dataset steps (STEPS): its closure, its
     files and the source of its shell (which writes its outputs)."""
     roots, data, glue = STEPS[step]
-    h = hashlib.sha256(fingerprint(roots, data()).encode())
-    for module, name in glue:
-        h.update(f"{module}:{name}\0{_glue(module, name)}".encode())
-    return h.hexdigest()[:16] if glue else fingerprint(roots, data())
+    return fingerprint(roots, data(), glue)
 
 
 if __name__ == "__main__":

@@ -62,8 +62,7 @@ class Settings:
     blame: Blame = Blame.CONNECTION
     max_inflate: int = MAX_INFLATE  # bytes one compressed chunk may inflate to
     # a salvaged trace's events ending in its last steps are dropped: the Viterbi paths that
-    # would settle them are in the part that was lost (measured: 14 of 202 such events differ
-    # from the whole trace's; with 30 steps dropped, 2 do)
+    # would settle them are in the part that was lost
     partial_tail: int = 30
 
     def key(self, stage: str) -> str:
@@ -231,7 +230,7 @@ def settled_events(events: pl.DataFrame, n_steps: int, tail: int) -> pl.DataFram
     """The events of a salvaged trace of ``n_steps`` that its truncation is unlikely to have
     changed: those ending before its last ``tail`` steps (an event running into the cut is
     always dropped), renumbered 0.. in order. Not a guarantee: the lost part could still have
-    moved an earlier path (measured on the small dataset: 2 of 155 kept events)."""
+    moved an earlier path."""
     kept = events.filter(pl.col("exit_step") < min(n_steps - 1, n_steps - tail))
     return kept.with_columns(pl.int_range(pl.len()).cast(events["event"].dtype).alias("event"))
 
