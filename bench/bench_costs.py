@@ -4,8 +4,8 @@ Run: .venv/bin/python bench/bench_costs.py [--situations 2000] [--baseline 200] 
 
 Synthetic events for ~100 arcs of the exposition world (corridor 3 slow at night on the paper's
 schedule, corridor 8 always slow, random obstacles, noise; 25-2,000 events per arc, plus 17 arcs
-with too few events) are written as Hive partitions and trained with ``train_all``. Then, in the
-same run, for random situations:
+with too few events) are written as Hive partitions and trained with ``train_stage``
+(pipeline.wiring.shells). Then, in the same run, for random situations:
 (1) the weights of all arcs from the lookup (target: median < 1 ms) against calling every arc's
     scikit-learn tree (``predict`` on the encoded situation, category codes precomputed);
 (2) one planning query (A*, lookup included) on the exposition map from C1 to the tour stops,
@@ -201,7 +201,7 @@ def main() -> None:
         result = train_stage(dp, TrainingSettings(min_events=25, seed=args.seed))
         fit_s = time.perf_counter() - t0
         print(
-            f"train_all: {df.height} events, {result.arcs_with_trees} trees, "
+            f"train_stage: {df.height} events, {result.arcs_with_trees} trees, "
             f"{len(result.arcs_left_out)} arcs left out, {result.mean_nodes:.2f} nodes "
             f"({result.mean_leaves:.2f} leaves) per tree, events per arc "
             f"{result.events_min}/{result.events_mean:.0f}/{result.events_max} "
