@@ -1,20 +1,11 @@
 """Pooled priors: every arc shrunk toward the tree of its group of arcs (partial pooling).
 
-With ``--prior pooled`` (the default) every arc is shrunk toward the tree of the
-smallest group of arcs it belongs to whose other arcs have ``min_events`` events (level
-``corridor``: same type and corridor; ``type``; ``global``: every arc). The group tree is fitted
-on the whole group's events without the features whose effect goes through an arc's own
-geometry (``ARC_SPECIFIC``: the prior arc and the speed); in a group tree they only tell runs
-apart. In each cell of (the arc's own leaf, the group's leaf) the weight is the
-partial-pooling mean (n x own mean + k x prior) / (n + k), prior = the group leaf's weight times
-the arc's factor in its own leaf (its mean ratio to the group tree there, shrunk toward the
-group's typical arc: the median of its arcs' mean ratios, not 1, which is the event-weighted
-mean and so the busiest arcs'), and k = within-arc / between-arc variance of the ratios
-(empirical Bayes on the group's arcs; ``min_events`` when it cannot be estimated). So an arc
-with many events keeps its own tree where its data are dense and borrows the group's pattern (a
-lunch crowd it saw too rarely) where they are not; an arc without a tree of its own (fewer
-than ``min_events`` events) is one own leaf, and one never traversed gets the group tree
-itself, with the between-arc spread as uncertainty. Queries are clamped to the group's range.
+An arc's group is the smallest of its corridor, its type and all arcs whose other arcs have
+``min_events`` events (``group_priors``); the group's tree leaves out the features whose effect
+goes through an arc's own geometry (``ARC_SPECIFIC``). In each cell of (own leaf, group leaf)
+the weight is the partial-pooling mean of the arc's events and the group's prior scaled by the
+arc's factor (``pooled_rows``): an arc keeps its own tree where its data are dense and borrows
+the group's pattern (a lunch crowd it saw too rarely) where they are not.
 """
 
 from __future__ import annotations
@@ -61,7 +52,9 @@ def _ratio_spread(
 ) -> tuple[float, float, float]:
     """(sigma^2, tau^2, center) of weight ratios: within arcs, between the arcs' means and
     their median (method of moments, over arcs with at least MIN_LEAF events; tau^2 from
-    min_events and center 1 if it cannot be)."""
+    min_events and center 1 if it cannot be). The prior strength is k = sigma^2 / tau^2
+    (empirical Bayes on the group's arcs); the center is the median arc's, not 1 (the
+    event-weighted mean, i.e. the busiest arcs')."""
     df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
     per = (
         df.group_by("arc")
@@ -166,7 +159,8 @@ def pooled_rows(
     sample weight and mean of the arc's events in the cell, k = the group's prior strength, p =
     the group leaf's weight times the arc's factor in l (its mean ratio to the group tree there,
     shrunk toward the group's center, its typical arc's ratio, with the same k). An arc without
-    a tree of its own is one leaf l.
+    a tree of its own is one leaf l; one never traversed has no events in any cell, so it gets
+    the group tree itself, with the between-arc spread as its uncertainty.
     """
     X = own.select(FEATURES)
     y = own["weight"].to_numpy().astype(np.float64)

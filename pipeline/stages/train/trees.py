@@ -1,22 +1,5 @@
-"""The per-arc tree: grown, cross-validated and pruned (paper section 4).
-
-Each arc's tree is grown by reduction in squared error until nodes are small (S-PLUS ``tree``
-defaults, as in the paper: no split of a node under 10 events, no child under 5) or pure, then
-pruned by K-fold cross-validation over its cost-complexity path: the subtree with the lowest mean
-CV error, or with the one-standard-error rule the smallest subtree within one standard error of
-it. Sample weight = support (times an optional age weight, see ``sql/training_set.sql``).
-
-Categorical features (day_of_week, prior_arc, goal) are coded by the rank of their weighted mean
-weight on the arc's data, and the trees split the codes as ordinal. For squared error, ordering a
-nominal feature's categories by mean response and splitting that order finds the best binary
-partition (Fisher 1958; Breiman et al. 1984, sec. 9.4), with k-1 candidate splits instead of
-2^(k-1)-1, and a leaf's condition is a set of categories. scikit-learn 1.9's
-DecisionTreeRegressor has no categorical splits (only HistGradientBoosting has), so this is the
-way to get them. The order is computed once per arc, not per node: exact at the root, an
-approximation deeper down where the category means may order differently. The same order is used
-in every CV fold (it is fitted on all of the arc's data, so the CV error is slightly optimistic
-for category splits; it only steers the choice of tree size).
-"""
+"""The per-arc tree: grown, cross-validated and pruned (paper section 4), categorical features
+coded by rank (``category_orders``), the CV path computed without refitting per alpha."""
 
 from __future__ import annotations
 
@@ -82,7 +65,17 @@ class FittedTree:
 
 
 def category_orders(X: pl.DataFrame, y: np.ndarray, w: np.ndarray) -> dict[str, list[Any]]:
-    """Per categorical feature, its categories sorted by weighted mean y (ties by category)."""
+    """Per categorical feature, its categories sorted by weighted mean y (ties by category).
+
+    The trees split these rank codes as ordinal. For squared error, ordering a nominal feature's
+    categories by mean response and splitting that order finds the best binary partition (Fisher
+    1958; Breiman et al. 1984, sec. 9.4), with k-1 candidate splits instead of 2^(k-1)-1, and a
+    leaf's condition is a set of categories (scikit-learn's DecisionTreeRegressor has no
+    categorical splits). The order is computed once per arc, not per node: exact at the root, an
+    approximation deeper down; the same order serves every CV fold (fitted on all of the arc's
+    data, it makes the CV error slightly optimistic for category splits; it only steers the
+    choice of tree size).
+    """
     df = X.select(CATEGORICAL).with_columns(_y=pl.Series(y), _w=pl.Series(w))
     out: dict[str, list[Any]] = {}
     for f in CATEGORICAL:
@@ -242,7 +235,14 @@ def fit_arc_tree(
     one_se: bool = TrainingSettings.one_se,
     folds: int = TrainingSettings.folds,
 ) -> FittedTree:
-    """Grow, cross-validate and prune one arc's tree. X has the FEATURES columns; y = weight."""
+    """Grow, cross-validate and prune one arc's tree. X has the FEATURES columns; y = weight.
+
+    Grown by reduction in squared error until nodes are small (S-PLUS ``tree`` defaults, as in
+    the paper: no split of a node under MIN_SPLIT events, no child under MIN_LEAF) or pure, then
+    pruned by K-fold cross-validation over its cost-complexity path: the subtree with the lowest
+    mean CV error, or (``one_se``) the smallest within one standard error of it. Sample weight =
+    support (times an optional age weight, see ``sql/training_set.sql``).
+    """
     y = np.asarray(y, dtype=np.float64)
     w = np.asarray(sample_weight, dtype=np.float64)
     cats = category_orders(X, y, w)
