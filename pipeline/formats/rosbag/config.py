@@ -43,7 +43,7 @@ GOAL_ROLES = ("navigate_to_pose", "route_goal", "goal")
 ACTION_ROLES = ("navigate_to_pose", "route_goal")
 # what the Viterbi stage may take as evidence for a bag's steps (stages/viterbi.py)
 EVIDENCE_MODES = ("belief", "hard", "tempered", "flat")
-ACTION_MODELS = ("cells", "soft")  # how odometry becomes actions (stages/bag.py)
+ACTION_MODELS = ("cells", "soft")  # how odometry becomes actions (stages/ingest/bag.py)
 
 
 # Caps on what one bag may make ingest hold (a 16 MiB chunk limit alone lets many chunks add
