@@ -16,7 +16,7 @@ import stat
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -31,13 +31,14 @@ from pipeline.core.manifest import Manifest, read_manifest, write_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats import db
 from pipeline.formats.catalog import dataset_world, stored_world, trace_model, trace_row, trace_zone
-from pipeline.formats.rosbag import DEFAULT_CONFIG
+from pipeline.formats.rosbag import DEFAULT_CONFIG, config_key
 from pipeline.formats.trace import MAX_INFLATE
 from pipeline.model import costs
 from pipeline.model.costs import TrainingSettings
 from pipeline.model.datasets import RunSpec
 from pipeline.model.world import World
 from pipeline.stages.ingest import display_path, ingest_trace, reject_row, trace_id
+from pipeline.stages.ingest.common import MAX_REASON, one_line
 from pipeline.stages.traversals import (
     Blame,
     CellRoutes,
@@ -64,15 +65,23 @@ class Settings:
     # a salvaged trace's events ending in its last steps are dropped: the Viterbi paths that
     # would settle them are in the part that was lost
     partial_tail: int = 30
+    bag_config: str = ""  # the data root's own rosbag.yaml (rosbag.config_key); "" for none
 
     def key(self, stage: str) -> str:
         """The stage's code fingerprint, settings and the schemas of what it writes."""
+        bags = f"/bags={self.bag_config}" if self.bag_config else ""
         own = {
-            "ingest": (f"{self.max_inflate}", ("steps", "beliefs", "truth", "traces")),
+            "ingest": (f"{self.max_inflate}{bags}", ("steps", "beliefs", "truth", "traces")),
             "viterbi": (f"{self.threshold!r}", ("viterbi",)),
             "traversals": (f"{self.blame.value}/{self.partial_tail}", ("events",)),
         }[stage]
         return f"{stage}/{stage_code(stage)}/{own[0]}/{tables.schema_hash(*own[1])}"
+
+
+def for_dataset(settings: Settings, dp: DataPaths) -> Settings:
+    """The settings with the data root's own bag config in the ingest key (a changed
+    rosbag.yaml, such as the world a reject asked for, makes every trace ingest again)."""
+    return replace(settings, bag_config=config_key(dp.root))
 
 
 @cache
@@ -300,7 +309,7 @@ def index_row(
     the trace is no fixed point (the next run must check it the slow way): a run that raised,
     a rejection with no key (a vanished input), a world missing or altered."""
     trace = trace_id(file)
-    if any(m.stage not in STAGES for m in ran) or file.is_dir():
+    if any(m.stage not in STAGES for m in ran):
         return None  # (a rosbag2 folder's key lists its files: left to the slow path)
     raw_key = file_key(file)
     ms = [read_manifest(dp, s, trace) for s in STAGES]
@@ -344,9 +353,9 @@ def trace_task(args: Work) -> Result:
     except OSError:  # disk full, permission denied: the machine's fault, not the file's; stop
         raise
     except Exception as exc:  # never lose the other traces to one bad file, nor to a bug
-        reason = " ".join(f"{file}: {type(exc).__name__}: {exc}".split())
+        reason = " ".join(f"{file}: {type(exc).__name__}: {exc}".split())[:MAX_REASON]
         if isinstance(exc, SitcostError):
-            reason = " ".join(str(exc).split())
+            reason = one_line(exc)
         tables.write_partition(
             "rejects",
             dp.rejects,
