@@ -4,8 +4,11 @@ A world file (YAML, in ``datasets/worlds/``) holds nodes with coordinates in met
 them, the rules that slow the robot in some areas at some times, the number of random obstacles
 per run, and the tasks the robot runs. A hand-written world keeps to a grid: integer coordinates
 and axis-aligned arcs, which catches typos. A world imported from a site's files (it has a
-``site`` section, see pipeline/model/site.py) has float coordinates, arcs at any angle, one-way
-arcs, and keeps the nav2_route node and edge ids it came from.
+``site`` section, see pipeline/model/site/) has float coordinates, arcs at any angle, one-way
+arcs, and keeps the nav2_route node and edge ids it came from: each arc lists the edges that run
+along it (``forward`` u -> v, ``reverse`` v -> u); an edge that passes through nodes on its way is
+listed on every arc of its way and its way is in ``chains``; an edge the world has no arc for (a
+self-loop) is in ``site.set_aside``.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ from pipeline.model.clock import DEFAULT_ZONE, TimeZoneError, zone
 
 ARC_TYPES = ("corridor", "door", "lobby", "room")
 MIN_ARC_M = 1e-3  # an imported arc shorter than this is a zero-length edge
-MIN_ANGLE_DEG = 1.0  # arcs leaving a node must differ in direction by about this much
+MIN_ANGLE_DEG = 1e-6  # arcs leaving a node in one direction would share their heading
+MAX_SITE_CELLS = 50_000  # a site world's POMDP cells unless its spec's site.limits raise it
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's is ~10x faster
 DAYS = ("mon", "tue", "wed", "thu", "fri", "sat", "sun")
 
@@ -68,8 +72,28 @@ class Arc:
 
 
 @dataclass(frozen=True)
+class Chain:
+    """A nav2 edge that passes straight through nodes on its way: the arcs it runs along."""
+
+    edge: int
+    path: tuple[str, ...]  # node names from its start node to its end node
+    arcs: tuple[int, ...]  # the arc between each two nodes of the path, in order
+
+
+@dataclass(frozen=True)
+class SetAside:
+    """A nav2 edge the world has no arc for: a self-loop, or its two nodes at one place."""
+
+    edge: int
+    start: int  # nav2 node ids, as in the graph
+    end: int
+    reason: str
+
+
+@dataclass(frozen=True)
 class Site:
-    """Where an imported world came from: its nav2_route graph, the frame and the map."""
+    """Where an imported world came from: its nav2_route graph, the frame and the map, and what
+    the import changed in the graph's shape."""
 
     graph: str  # file name of the GeoJSON route graph
     frame: str = "map"  # frame of the node coordinates
@@ -77,6 +101,9 @@ class Site:
     map_resolution: float = 0.0  # metres per map cell
     map_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x, y (m), yaw (rad) of cell (0, 0)
     map_size: tuple[int, int] = (0, 0)  # width, height in map cells
+    set_aside: tuple[SetAside, ...] = ()
+    changes: tuple[str, ...] = ()  # one line each: what the import changed and why
+    max_cells: int = MAX_SITE_CELLS
 
 
 @dataclass(frozen=True)
@@ -193,6 +220,8 @@ class World:
     # the site's IANA time zone: schedules are in its local time; logs carry UTC
     timezone: str = field(default=DEFAULT_ZONE, compare=False)
     site: Site | None = field(default=None, compare=False)  # set for worlds imported from a site
+    # an imported world's nav2 edges that pass through nodes, by edge id
+    chains: dict[int, Chain] = field(default_factory=dict, compare=False)
 
     def arcs_of(self, node: str) -> list[Arc]:
         return [a for a in self.arcs.values() if node in (a.u, a.v)]
@@ -296,6 +325,11 @@ def _site(raw: Any, origin: str) -> Site:
     m = raw.get("map", {}) or {}
     ox, oy, oyaw = (float(v) for v in m.get("origin", [0.0, 0.0, 0.0]))
     w, h = (int(v) for v in m.get("size", [0, 0]))
+    set_aside = tuple(
+        SetAside(int(e["edge"]), int(e["from"]), int(e["to"]), str(e.get("reason", "")))
+        for e in raw.get("set_aside", []) or []
+    )
+    limits = raw.get("limits", {}) or {}
     return Site(
         graph=str(raw["graph"]),
         frame=str(raw.get("frame", "map")),
@@ -303,7 +337,43 @@ def _site(raw: Any, origin: str) -> Site:
         map_resolution=float(m.get("resolution", 0.0)),
         map_origin=(ox, oy, oyaw),
         map_size=(w, h),
+        set_aside=set_aside,
+        changes=tuple(str(c) for c in raw.get("changes", []) or []),
+        max_cells=int(limits.get("max_cells", MAX_SITE_CELLS)),
     )
+
+
+def _chains(raw: Any, nodes: dict[str, Node], arcs: dict[int, Arc], origin: str) -> dict[int, Chain]:
+    """The ``chains`` of a site world, each checked against the arcs that list its edge."""
+    between = {frozenset((a.u, a.v)): a for a in arcs.values()}
+    out: dict[int, Chain] = {}
+    for c in raw or []:
+        eid, path = int(c["edge"]), tuple(str(n) for n in c["path"])
+        where = f"{origin}: chain of edge {eid}"
+        if eid in out:
+            raise WorldSpecError(f"{where} given twice")
+        if len(path) < 3 or len(set(path)) != len(path) or set(path) - set(nodes):
+            raise WorldSpecError(f"{where}: path must be 3 or more distinct nodes")
+        way = []
+        for a, b in itertools.pairwise(path):
+            arc = between.get(frozenset((a, b)))
+            if arc is None:
+                raise WorldSpecError(f"{where}: no arc between {a} and {b}")
+            if eid not in (arc.forward if (arc.u, arc.v) == (a, b) else arc.reverse):
+                raise WorldSpecError(f"{where}: arc {arc.id} does not list it from {a} to {b}")
+            way.append(arc.id)
+        out[eid] = Chain(eid, path, tuple(way))
+    return out
+
+
+def _check_cell_count(arcs: dict[int, Arc], n_nodes: int, site: Site, origin: str) -> None:
+    """A site world's POMDP cells are bounded before it is compiled."""
+    cells = n_nodes + sum(segments(a.length) - 1 for a in arcs.values())
+    if cells > site.max_cells:
+        raise WorldSpecError(
+            f"{origin}: {cells} POMDP cells (about one per metre of arc), over site.limits"
+            f" max_cells = {site.max_cells}"
+        )
 
 
 def _build(raw: dict[str, Any], text: str, origin: str) -> World:
@@ -347,6 +417,8 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
             length = math.hypot(nv.x - nu.x, nv.y - nu.y)
             if length < MIN_ARC_M:
                 raise WorldSpecError(f"{where} has zero length")
+            if not length <= site.max_cells:
+                raise WorldSpecError(f"{where}: {length:.6g} m long, over site.limits max_cells")
         typ = str(a.get("type", "corridor"))
         if typ not in ARC_TYPES:
             raise WorldSpecError(f"{where}: type {typ!r} not one of {ARC_TYPES}")
@@ -365,11 +437,14 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
         arcs[aid] = Arc(
             aid, u, v, typ, str(a.get("corridor", "")), length, blockage, recovery, fwd, rev, *sides
         )
+    chains: dict[int, Chain] = {}
     if site is None:
         _check_cells(nodes, arcs, origin)
     else:
+        _check_cell_count(arcs, len(nodes), site, origin)
         _check_directions(nodes, arcs, origin)
-        _check_nav2_ids(nodes, arcs, origin)
+        chains = _chains(raw.get("chains"), nodes, arcs, origin)
+        _check_nav2_ids(nodes, arcs, chains, site, origin)
 
     schedule = []
     for i, r in enumerate(raw.get("schedule", []) or []):
@@ -448,6 +523,7 @@ def _build(raw: dict[str, Any], text: str, origin: str) -> World:
         source=text,
         timezone=tz,
         site=site,
+        chains=chains,
     )
 
 
@@ -495,11 +571,31 @@ def _check_directions(nodes: dict[str, Node], arcs: dict[int, Arc], origin: str)
                 )
 
 
-def _check_nav2_ids(nodes: dict[str, Node], arcs: dict[int, Arc], origin: str) -> None:
-    """A site's nav2 ids, of nodes (and aliases) and edges together, are unique: they go back."""
+def _check_nav2_ids(
+    nodes: dict[str, Node],
+    arcs: dict[int, Arc],
+    chains: dict[int, Chain],
+    site: Site,
+    origin: str,
+) -> None:
+    """A site's nav2 ids, of nodes (and aliases) and edges together, are unique: they go back.
+    A chain's edge is listed on the arcs of its way alone."""
     owner: dict[int, str] = {}
     named = [(i, f"node {n.id}") for n in nodes.values() for i in (n.nav2_id, *n.aliases)]
-    named += [(e, f"arc {a.id}") for a in arcs.values() for e in (*a.forward, *a.reverse)]
+    named += [
+        (e, f"arc {a.id}")
+        for a in arcs.values()
+        for e in (*a.forward, *a.reverse)
+        if e not in chains or a.id == chains[e].arcs[0]
+    ]
+    named += [(e.edge, "a set-aside edge") for e in site.set_aside]
+    for c in chains.values():
+        listed = sorted(a.id for a in arcs.values() if c.edge in (*a.forward, *a.reverse))
+        if listed != sorted(c.arcs):
+            raise WorldSpecError(
+                f"{origin}: edge {c.edge} is listed on arcs {listed}, its chain runs along"
+                f" {sorted(c.arcs)}"
+            )
     for i, who in named:
         if i < 0:
             raise WorldSpecError(f"{origin}: {who} has no nav2 id")

@@ -199,14 +199,6 @@ BAD = [
     (b"[1, 2", "not valid JSON"),
     (collection(node(1, 0, 0), edge(5, 1, 2)), "feature 1 (edge id 5): endid 2 is not a node"),
     (
-        collection(node(1, 0, 0), node(2, 1, 0), edge(5, 1, 1)),
-        "feature 2 (edge id 5): a self-loop on node 1",
-    ),
-    (
-        collection(node(1, 0, 0), node(2, 0.0004, 0), edge(5, 1, 2)),
-        "feature 2 (edge id 5): zero length",
-    ),
-    (
         collection(
             {
                 "type": "Feature",

@@ -1,0 +1,64 @@
+"""How large a site the import takes on: checked before anything is allocated for it.
+
+A route graph is read as text whole, and its world compiles to about one POMDP cell per metre of
+arc, so the file sizes, the site's extent and its total arc length bound the import's memory.
+Each limit can be raised in the ``--extra`` file (``limits: {max_cells: 200000}``); the error
+that a limit stops an import with names that key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from pipeline.core.errors import SiteFileError
+from pipeline.model.world import MAX_SITE_CELLS
+
+MAX_COORD_M = 1e9  # a node coordinate beyond this is not a site's (float32 keeps ~100 m there)
+
+
+@dataclass(frozen=True)
+class ImportLimits:
+    """Bounds of one import (see the module doc)."""
+
+    max_graph_bytes: int = 32 << 20  # the GeoJSON file (a 10,000-node graph is ~3 MB)
+    max_map_bytes: int = 128 << 20  # the PGM image file
+    max_map_cells: int = 64_000_000  # width x height of the map image
+    max_extent_m: float = 10_000.0  # the larger side of the nodes' bounding box
+    max_cells: int = MAX_SITE_CELLS  # POMDP cells: about one per metre of arc, plus the nodes
+
+    @classmethod
+    def from_extra(cls, raw: Any, where: str) -> ImportLimits:
+        """The limits an extra file's ``limits`` mapping sets (the others default)."""
+        if raw is None:
+            return cls()
+        if not isinstance(raw, dict):
+            raise SiteFileError(f"{where}: limits must be a mapping of limit names to numbers")
+        known = {f.name: f for f in fields(cls)}
+        out = cls()
+        for key, value in raw.items():
+            if key not in known:
+                raise SiteFileError(f"{where}: limits.{key} is not one of {sorted(known)}")
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not ok or not math.isfinite(value) or value <= 0:
+                raise SiteFileError(f"{where}: limits.{key} must be a positive number")
+            out = replace(out, **{key: int(value) if known[key].type == "int" else float(value)})
+        return out
+
+    def changed(self) -> dict[str, int | float]:
+        """The limits that differ from the defaults (recorded in the world spec)."""
+        base = ImportLimits()
+        return {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if getattr(self, f.name) != getattr(base, f.name)
+        }
+
+
+def too_large(path: object, fact: str, limit: str, value: float) -> SiteFileError:
+    """The error of an input over a limit: the fact, the limit and how to raise it."""
+    return SiteFileError(
+        f"{path}: {fact}, over limits.{limit} = {value:.6g}"
+        " (raise it in the --extra file if the site is really this large)"
+    )
