@@ -12,9 +12,12 @@ edge scorer plugins re-score the edge. Edge metadata carry Nav2's own keys in Na
 (m/s, the robot's nominal commanded speed, which TimeScorer and speed-limit handling read),
 besides our ``weight``, ``length_m`` and ``speed_cm_s``.
 
-A world imported from a nav2_route graph (pipeline/model/site.py) is exported onto that very
+A world imported from a nav2_route graph (pipeline/model/site/) is exported onto that very
 graph: its nodes (and the aliases merged into them) and edges keep their original ids, and a
-one-way arc gives only its one edge. Other worlds get ids that are stable when the world gains (or
+one-way arc gives only its one edge. An edge the import split at the nodes it passes through (a
+chain) is written once, under its own id, from its first node to its last along the chain's
+nodes, its cost the chain's arcs' summed; an edge the import set aside (a self-loop) is written
+back with cost 0. Other worlds get ids that are stable when the world gains (or
 loses) a node or an arc: a node's id is derived from its name (CRC-32 modulo 2^30, a collision
 resolved by the next free id in name order), an edge's from its arc id (2^30 + 2 x arc id, + 1
 for reverse). The names and arc ids are kept in ``metadata``.
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import io
 import zlib
+from dataclasses import dataclass
 from datetime import date, datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -87,11 +91,46 @@ def alias_ids(world: World) -> dict[int, str]:
 
 
 def edge_ids(world: World) -> dict[int, tuple[tuple[int, ...], tuple[int, ...]]]:
-    """nav2 edge ids of every arc, (u -> v ids, v -> u ids): an imported world's own, else
-    :func:`edge_id` of the arc id forward and reverse."""
+    """nav2 edge ids of every arc that are that arc alone, (u -> v ids, v -> u ids): an imported
+    world's own (its chains' edges are in :func:`nav2_edges`), else :func:`edge_id` of the arc
+    id forward and reverse."""
     if world.site is not None:
-        return {aid: (a.forward, a.reverse) for aid, a in world.arcs.items()}
+        return {
+            aid: (
+                tuple(e for e in a.forward if e not in world.chains),
+                tuple(e for e in a.reverse if e not in world.chains),
+            )
+            for aid, a in world.arcs.items()
+        }
     return {aid: ((edge_id(aid, False),), (edge_id(aid, True),)) for aid in sorted(world.arcs)}
+
+
+@dataclass(frozen=True)
+class Nav2Edge:
+    """One directed nav2 edge of the export: its nodes (names) and the arcs it runs along."""
+
+    id: int
+    path: tuple[str, ...]  # node names from its start to its end (two unless a chain)
+    arcs: tuple[int, ...]  # arc ids along it, in order; () for a set-aside edge
+    ends: tuple[int, int] | None = None  # nav2 start and end ids of a set-aside edge
+    reason: str = ""  # why a set-aside edge has no arc
+
+
+def nav2_edges(world: World) -> list[Nav2Edge]:
+    """Every nav2 edge of the world's graph, once: each arc's own edges (by arc id, u -> v
+    first), then the chains and (imported worlds) the set-aside edges, by edge id."""
+    out = []
+    for aid, (fwd, rev) in sorted(edge_ids(world).items()):
+        arc = world.arcs[aid]
+        out += [Nav2Edge(e, (arc.u, arc.v), (aid,)) for e in fwd]
+        out += [Nav2Edge(e, (arc.v, arc.u), (aid,)) for e in rev]
+    out += [Nav2Edge(c.edge, c.path, c.arcs) for _, c in sorted(world.chains.items())]
+    if world.site is not None:
+        aliases = alias_ids(world)
+        for e in sorted(world.site.set_aside, key=lambda e: e.edge):
+            name = aliases.get(e.start, str(e.start))
+            out.append(Nav2Edge(e.edge, (name,), (), (e.start, e.end), e.reason))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -137,45 +176,69 @@ def route_graph_geojson(
                 "geometry": {"type": "Point", "coordinates": [float(n.x), float(n.y)]},
             }
         )
-    eids = edge_ids(world)
-    for aid in sorted(world.arcs):
-        arc = world.arcs[aid]
-        w = float(weights.get(aid, DEFAULT_WEIGHT))
-        cost = arc_time_s(arc, w, speed_cm_s)
-        fwd, rev = eids[aid]
-        for eid, (u, v, direction) in [
-            *((e, (arc.u, arc.v, "forward")) for e in fwd),
-            *((e, (arc.v, arc.u, "reverse")) for e in rev),
-        ]:
-            a, b = world.nodes[u], world.nodes[v]
-            features.append(
-                {
-                    "type": "Feature",
-                    "properties": {
-                        "id": eid,
-                        "startid": ids[u],
-                        "endid": ids[v],
-                        "cost": cost,
-                        "overridable": overridable,
-                        "metadata": {
-                            "abs_time_taken": cost,
-                            "abs_speed_limit": speed_cm_s / 100.0,
-                            "arc": aid,
-                            "direction": direction,
-                            "type": arc.type,
-                            "corridor": arc.corridor,
-                            "weight": w,
-                            "length_m": arc.length,
-                            "speed_cm_s": speed_cm_s,
-                        },
-                    },
-                    "geometry": {
-                        "type": "LineString",
-                        "coordinates": [[float(a.x), float(a.y)], [float(b.x), float(b.y)]],
-                    },
-                }
-            )
+    for edge in nav2_edges(world):
+        features.append(_edge_feature(world, edge, ids, weights, speed_cm_s, overridable))
     return {"type": "FeatureCollection", "name": world.name, "features": features}
+
+
+def _edge_feature(
+    world: World,
+    edge: Nav2Edge,
+    ids: dict[str, int],
+    weights: dict[int, float],
+    speed_cm_s: float,
+    overridable: bool,
+) -> dict[str, Any]:
+    """One edge's feature: its cost the expected seconds of the arcs along it."""
+    nodes = [world.nodes[n] for n in edge.path]
+    coords = [[float(n.x), float(n.y)] for n in nodes]
+    if edge.ends is not None:  # set aside: no arc, no time
+        start, end = edge.ends
+        meta: dict[str, Any] = {"abs_time_taken": 0.0, "set_aside": edge.reason}
+        return _feature(edge.id, start, end, 0.0, overridable, meta, coords * 2)
+    arcs = [world.arcs[a] for a in edge.arcs]
+    w = [float(weights.get(a.id, DEFAULT_WEIGHT)) for a in arcs]
+    cost = sum(arc_time_s(a, wi, speed_cm_s) for a, wi in zip(arcs, w, strict=True))
+    length = sum(a.length for a in arcs)
+    first = arcs[0]
+    meta = {
+        "abs_time_taken": cost,
+        "abs_speed_limit": speed_cm_s / 100.0,
+        "arc": first.id,
+        "direction": "forward" if (first.u, first.v) == edge.path[:2] else "reverse",
+        "type": first.type,
+        "corridor": first.corridor,
+        "weight": w[0] if len(arcs) == 1 else sum(a.length * wi for a, wi in zip(arcs, w, strict=True)) / length,
+        "length_m": length,
+        "speed_cm_s": speed_cm_s,
+    }
+    if len(arcs) > 1:
+        meta["arcs"] = [a.id for a in arcs]
+    start, end = ids[edge.path[0]], ids[edge.path[-1]]
+    return _feature(edge.id, start, end, cost, overridable, meta, coords)
+
+
+def _feature(
+    eid: int,
+    start: int,
+    end: int,
+    cost: float,
+    overridable: bool,
+    meta: dict[str, Any],
+    coords: list[list[float]],
+) -> dict[str, Any]:
+    return {
+        "type": "Feature",
+        "properties": {
+            "id": eid,
+            "startid": start,
+            "endid": end,
+            "cost": cost,
+            "overridable": overridable,
+            "metadata": meta,
+        },
+        "geometry": {"type": "LineString", "coordinates": coords},
+    }
 
 
 def write_route_graph(path: Path, graph: dict[str, Any]) -> Path:
