@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import math
+import os
 import re
+import subprocess
+import sys
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +27,10 @@ from pipeline.model.site import (
     read_pgm,
     site_world,
 )
+from pipeline.model.datasets import RunSpec
 from pipeline.model.world import World, parse_world
+from pipeline.stages.simulate import simulate_run
+from tests.site_graphs import SHAPES
 
 NAV2 = paths.SHARED_DATA / "nav2"
 SITES = [
@@ -353,3 +360,190 @@ def test_an_edited_site_world_keeps_its_nav2_ids_unique() -> None:
     ):
         with pytest.raises(WorldSpecError, match=re.escape(fault)):
             parse_world(bad, "s.yaml")
+
+
+# --- every shape nav2_route loads ------------------------------------------------------------
+
+
+def shape_import(name: str) -> Any:
+    return site_world(parse_graph(orjson.dumps(SHAPES[name]()), f"{name}.geojson"), name=name)
+
+
+@pytest.mark.parametrize("name", sorted(SHAPES))
+def test_each_shape_imports_to_a_world_the_simulator_drives(name: str, tmp_path: Path) -> None:
+    got = shape_import(name)
+    w = got.world
+    model = compile_world(w)
+    for t in model.trans:
+        np.testing.assert_allclose(np.asarray(t.sum(axis=1)).ravel(), 1.0)
+    np.testing.assert_allclose(model.obs_lik.sum(axis=1), 1.0)
+    for node_name, c in model.node_cell.items():
+        assert {int(a) for a in model.nbr_arc[c] if a >= 0} == {a.id for a in w.arcs_of(node_name)}
+        n = w.nodes[node_name]
+        assert model.pose_state(n.x, n.y, 0.0) in range(model.state(c, 0), model.state(c + 1, 0))
+    # the spec as written parses to the same world, and the simulator drives a run on it
+    spec = tmp_path / f"{name}.yaml"
+    spec.write_text(got.text)
+    assert parse_world(got.text, str(spec)).hash == w.hash
+    stops = tuple(w.tasks.stops[:3])
+    sim = simulate_run(RunSpec("r", "t", str(spec), 7, datetime(2026, 3, 2, 9), stops=stops))
+    assert sim.meta.extra["outcome"] == "all legs reached"
+
+
+def test_skip_edges_run_along_the_chain_of_arcs_between_their_nodes() -> None:
+    got = shape_import("skip_edges")
+    w = got.world
+    assert set(w.chains) == {10004, 10005, 10020, 10021, 10022}
+    c = w.chains[10004]
+    assert c.path == ("2", "1", "13") and w.chains[10005].path == ("13", "1", "2")
+    assert c.arcs == (10000, 10002)  # the arcs of 2-1 and 1-13, edges of their own
+    assert 10004 in w.arcs[10000].forward and 10005 in w.arcs[10000].reverse
+    # 82-84 is no edge of its own: an arc only the chains 80-84 and 84-80 run along
+    (arc,) = [a for a in w.arcs.values() if {a.u, a.v} == {"82", "84"}]
+    assert (arc.id, arc.u, arc.v, arc.forward, arc.reverse) == (10021, "82", "84", (10021,), (10022,))
+    # the one-way skip 76 -> 80 makes 78 -> 80 no one-way arc: 78-80 has edges both ways
+    assert w.chains[10020].path == ("76", "78", "80")
+    assert not any(a.oneway for a in w.arcs.values())
+    # what changed is said, printed and in the spec
+    assert len(got.changes) == 5 and all("passes through node" in ch for ch in got.changes)
+    assert w.site is not None and w.site.changes == got.changes
+    assert sum(f"changed: {ch}" in x for ch in got.changes for x in got.warnings) == 5
+    assert "chains:\n  - {edge: 10004, path: ['2', '1', '13']}" in got.text
+
+
+def test_warehouse_aisles_and_skips() -> None:
+    got = shape_import("warehouse")
+    w = got.world
+    assert w.chains[3002].path == ("21", "31", "41", "51")
+    assert w.chains[3004].path == ("2", "12", "22", "32", "42", "52")
+    assert [(e.edge, e.start, e.end) for e in w.site.set_aside] == [(3005, 12, 12)]  # type: ignore[union-attr]
+    assert w.arcs[1010].oneway and w.arcs[1011].oneway  # odd aisles one-way north
+    assert min(a.length for a in w.arcs.values()) == pytest.approx(0.6)
+    assert max(a.length for a in w.arcs.values()) == pytest.approx(10.0)
+    # parallel aisles 2 m apart stay apart: no two aisles share a cell
+    model = compile_world(w)
+    aisle_cells = model.cell_xy[model.cell_arc >= 0]
+    assert len({(round(x, 6), round(y, 6)) for x, y in aisle_cells}) == len(aisle_cells)
+
+
+def test_close_nodes_and_crossings() -> None:
+    got = shape_import("close_nodes")
+    assert got.world.nodes["3"].aliases == (4,) and "4" not in got.world.nodes
+    assert got.changes == ("node 4 is 0.50 mm from node 3: merged into it (an arc under 1 mm"
+                           " has no length to time)",)  # fmt: skip
+    assert got.world.arcs[100].length == pytest.approx(0.3)
+    assert any("shorter than the POMDP's 1 m cell" in x for x in got.warnings)
+    crossing = shape_import("crossing")
+    assert not crossing.changes
+    assert any("1 crossings without a node" in x and "(3.00, 3.00)" in x for x in crossing.warnings)
+    small = shape_import("small_angles")
+    assert any("leave a node less than 10 degrees apart" in x for x in small.warnings)
+    assert len(small.world.arcs) == 4
+
+
+def test_the_aws_sample_shapes_self_loop_is_set_aside() -> None:
+    got = shape_import("one_way_and_loop")
+    w = got.world
+    assert w.site is not None and [(e.edge, e.reason) for e in w.site.set_aside] == [(33, "a self-loop")]
+    assert [a.oneway for a in (w.arcs[30], w.arcs[31], w.arcs[32])] == [True, True, True]
+    assert "set_aside:\n    - {edge: 33, from: 4, to: 4, reason: a self-loop}" in got.text
+
+
+def test_an_edited_chain_that_disagrees_with_its_arcs_is_refused() -> None:
+    text = shape_import("skip_edges").text
+    bad = text.replace("{edge: 10004, path: ['2', '1', '13']}", "{edge: 10004, path: ['2', '1', '76']}")
+    with pytest.raises(WorldSpecError, match="no arc between 1 and 76"):
+        parse_world(bad, "s.yaml")
+    bad = text.replace("{edge: 10004, path: ['2', '1', '13']}", "{edge: 10006, path: ['2', '1', '13']}")
+    with pytest.raises(WorldSpecError, match="does not list it"):
+        parse_world(bad, "s.yaml")
+
+
+# --- hostile site files: one line, bounded memory --------------------------------------------
+
+GIB = 1 << 30
+
+
+def _limited_import(args: list[str]) -> subprocess.CompletedProcess[str]:
+    """What `sitcost world import GRAPH [--map M] [--extra E]` does (import_site, compile_world),
+    in a process that may not grow past 1 GiB of address space once the modules are loaded."""
+    code = (
+        "import resource, sys\n"
+        "from pipeline.core.errors import SitcostError\n"
+        "from pipeline.model.pomdp import compile_world\n"
+        "from pipeline.model.site import import_site\n"
+        f"resource.setrlimit(resource.RLIMIT_AS, ({GIB}, {GIB}))\n"
+        "a = sys.argv[1:]\n"
+        "opt = dict(zip(a[1::2], a[2::2]))\n"
+        "try:\n"
+        "    got = import_site(a[0], opt.get('--map'), extra_path=opt.get('--extra'))\n"
+        "    compile_world(got.world)\n"
+        "except SitcostError as exc:\n"
+        "    sys.exit(f'sitcost: {exc}')\n"
+    )
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "POLARS_MAX_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, "-c", code, *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        check=False,
+    )
+
+
+def _hostile_cases(d: Path) -> list[tuple[list[str], str]]:
+    def fc(nodes: list[tuple[int, list[float]]]) -> bytes:
+        feats = [node(i, *xy) for i, xy in nodes] + [edge(9, 1, 2), edge(8, 2, 1)]
+        return collection(*feats)
+
+    (d / "far.geojson").write_bytes(fc([(1, [0.0, 0.0]), (2, [1e7, 0.0])]))
+    (d / "huge.geojson").write_bytes(fc([(1, [1e308, -1e308]), (2, [0.0, 0.0])]))
+    (d / "ok.geojson").write_bytes(fc([(1, [0.5, 0.5]), (2, [3.5, 0.5])]))
+    (d / "big.yaml").write_text("limits: {max_extent_m: 1e12}\n")
+    (d / "m.pgm").write_bytes(b"P5 100 100 255\n" + bytes([254]) * 10000)
+    (d / "p2.pgm").write_text("P2\n2 2\n255\n254 254\n25x 254\n")
+    (d / "large.pgm").write_bytes(b"P2 2000 2000 255\n" + b"254 " * 4_000_000)
+    for name, body in (
+        ("nan", "image: m.pgm\nresolution: .nan\n"),
+        ("tiny", "image: m.pgm\nresolution: 1e-9\n"),
+        ("p2", "image: p2.pgm\nresolution: 0.05\n"),
+        ("large", "image: large.pgm\nresolution: 0.05\n"),
+    ):
+        (d / f"{name}.yaml").write_text(body + "origin: [0, 0, 0]\n")
+    ok = str(d / "ok.geojson")
+    return [
+        ([str(d / "far.geojson")], "far.geojson: the nodes span 1e+07 m, over limits.max_extent_m"),
+        (
+            [str(d / "far.geojson"), "--extra", str(d / "big.yaml")],
+            "far.geojson: its arcs need more than 50000 POMDP cells",
+        ),
+        ([str(d / "huge.geojson")], "coordinates [1e+308, -1e+308] are beyond"),
+        ([ok, "--map", str(d / "nan.yaml")], "nan.yaml: resolution 'nan' is not a finite number"),
+        ([ok, "--map", str(d / "tiny.yaml")], "tiny.yaml: resolution 1e-09 m per cell is outside"),
+        ([ok, "--map", str(d / "p2.yaml")], "p2.pgm: a P2 pixel is not a number (b'x' at byte 11"),
+        ([ok, "--map", str(d / "large.yaml")], ""),  # 16 MB of P2 text imports within 1 GiB
+    ]
+
+
+def test_hostile_site_files_fail_in_one_line_within_a_gibibyte(tmp_path: Path) -> None:
+    for args, fault in _hostile_cases(tmp_path):
+        got = _limited_import(args)
+        if not fault:
+            assert got.returncode == 0, got.stderr
+            continue
+        assert got.returncode == 1 and "Traceback" not in got.stderr, got.stderr
+        (line,) = got.stderr.strip().splitlines()
+        assert line.startswith(f"sitcost: {tmp_path}") and fault in line, line
+
+
+def test_world_import_prints_a_site_files_fault_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pipeline.interfaces.cli import main
+
+    bad = tmp_path / "huge.geojson"
+    bad.write_bytes(collection(node(1, 1e308, -1e308), node(2, 0, 0), edge(9, 1, 2)))
+    assert main(["world", "import", str(bad), "--out", str(tmp_path / "w.yaml")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith(f"sitcost: {bad}: feature 0 (node id 1): coordinates [1e+308")

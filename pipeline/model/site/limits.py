@@ -18,6 +18,18 @@ from pipeline.model.world import MAX_SITE_CELLS
 MAX_COORD_M = 1e9  # a node coordinate beyond this is not a site's (float32 keeps ~100 m there)
 
 
+def finite(v: Any) -> float | None:
+    """A finite number as yaml-cpp would read it (PyYAML takes 1e-9, without a dot, as text),
+    else None."""
+    if isinstance(v, bool) or not isinstance(v, int | float | str):
+        return None
+    try:
+        x = float(v)
+    except (ValueError, OverflowError):
+        return None
+    return x if math.isfinite(x) else None
+
+
 @dataclass(frozen=True)
 class ImportLimits:
     """Bounds of one import (see the module doc)."""
@@ -40,10 +52,10 @@ class ImportLimits:
         for key, value in raw.items():
             if key not in known:
                 raise SiteFileError(f"{where}: limits.{key} is not one of {sorted(known)}")
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value <= 0:
+            x = finite(value)
+            if x is None or x <= 0:
                 raise SiteFileError(f"{where}: limits.{key} must be a positive number")
-            out = replace(out, **{key: int(value) if known[key].type == "int" else float(value)})
+            out = replace(out, **{key: int(x) if known[key].type == "int" else x})
         return out
 
     def changed(self) -> dict[str, int | float]:

@@ -19,7 +19,7 @@ import yaml
 
 from pipeline.core.errors import SiteFileError
 from pipeline.model.site.graph import RouteGraph
-from pipeline.model.site.limits import ImportLimits, too_large
+from pipeline.model.site.limits import ImportLimits, finite, too_large
 from pipeline.model.world import Node, arc_cells
 
 SIDE_FROM_M, SIDE_TO_M = 0.25, 1.5  # a side is open if the map is free all this way out
@@ -156,10 +156,12 @@ def read_pgm(path: Path, limits: ImportLimits | None = None) -> np.ndarray:
 
 
 def _number(raw: Any, key: str, path: Path) -> float:
+    """A finite number, as yaml-cpp reads one (PyYAML takes 1e-9, without a dot, as text)."""
     v = raw[key]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+    x = finite(v)
+    if x is None:
         raise SiteFileError(f"{path}: {key} {str(v)[:40]!r} is not a finite number")
-    return float(v)
+    return x
 
 
 def _yaml(path: Path) -> Any:

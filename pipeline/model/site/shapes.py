@@ -259,7 +259,8 @@ def _crossings(
     by_id = {a.id: a for a in arcs}
     for a in arcs:
         keys = {_Grid.key(*p) for p in _samples(xy[a.u], xy[a.v])}
-        for k in keys:
+        near = {(kx + dx, ky + dy) for kx, ky in keys for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
+        for k in near:  # a crossing's bucket is within one of a sample of each line
             cells.setdefault(k, []).append(a.id)
     seen: set[tuple[int, int]] = set()
     for ids in cells.values():
