@@ -3,6 +3,8 @@ metadata keys; and the scene of the costs through a day, as Foxglove reads it.""
 
 from __future__ import annotations
 
+import itertools
+import math
 import shutil
 from datetime import UTC, date, datetime
 from pathlib import Path
@@ -35,6 +37,7 @@ from pipeline.model.world import World, parse_world
 from pipeline.stages.train import train_all
 from tests import lobby_events as le
 from tests.foxglove_js import installed, read_with_foxglove
+from tests.site_graphs import SHAPES
 
 
 def test_graph_has_the_fields_nav2_reads(tmp_path: Path) -> None:
@@ -256,3 +259,85 @@ def test_one_way_arc_exports_its_one_edge() -> None:
     }
     assert set(edges) == {7, 8, 9}
     assert (edges[9]["startid"], edges[9]["endid"]) == (3, 1)
+
+
+# --- every graph comes back: ids, lengths, directions -----------------------------------------
+
+ROUND_TRIP = ["depot_graph.geojson", "turtlebot3_graph.geojson", "sample_graph.geojson"]
+
+
+def _source(name: str) -> dict[str, Any]:
+    from pipeline.core.paths import SHARED_DATA
+
+    if name in SHAPES:
+        return SHAPES[name]()
+    path = SHARED_DATA / "nav2" / name
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    return dict(orjson.loads(path.read_bytes()))
+
+
+def _length(coords: list[list[float]]) -> float:
+    return sum(math.dist(a, b) for a, b in itertools.pairwise(coords))
+
+
+@pytest.mark.parametrize("name", ROUND_TRIP + sorted(SHAPES))
+def test_every_graph_round_trips_through_import_and_export(name: str) -> None:
+    from pipeline.model.site import parse_graph, site_world
+
+    src = _source(name)
+    world = site_world(parse_graph(orjson.dumps(src), name), name="g").world
+    weights = {a: 1.0 + (a % 7) / 10 for a in world.arcs}
+    graph = route_graph_geojson(world, weights, speed_cm_s=50.0)
+    ids = [f["properties"]["id"] for f in graph["features"]]
+    assert len(ids) == len(set(ids))  # none twice
+    orig: dict[int, Any] = {}
+    for f in src["features"]:
+        orig.setdefault(f["properties"]["id"], f)
+    assert set(ids) == set(orig)  # none invented, none lost
+    where = {f["properties"]["id"]: f["geometry"]["coordinates"] for f in src["features"]
+             if f["geometry"]["type"] == "Point"}  # fmt: skip
+    place = {i: n.id for n in world.nodes.values() for i in (n.nav2_id, *n.aliases)}
+    for f in graph["features"]:
+        p, o = f["properties"], orig[f["properties"]["id"]]
+        if f["geometry"]["type"] == "Point":
+            assert math.dist(f["geometry"]["coordinates"], o["geometry"]["coordinates"][:2]) < 1e-3
+            continue
+        q = o["properties"]
+        # direction: from its start node to its end node (or the node it was merged into)
+        assert place[p["startid"]] == place[q["startid"]] and place[p["endid"]] == place[q["endid"]]
+        # length: its nodes' distance (a split edge's way bends by at most 5 cm at a node)
+        straight = math.dist(where[q["startid"]][:2], where[q["endid"]][:2])
+        assert _length(f["geometry"]["coordinates"]) == pytest.approx(straight, abs=0.01)
+        if q["startid"] == q["endid"]:
+            assert p["cost"] == 0.0 and p["metadata"]["set_aside"]
+            continue
+        arcs = p["metadata"].get("arcs", [p["metadata"]["arc"]])
+        want = sum(arc_time_s(world.arcs[a], weights[a], 50.0) for a in arcs)
+        assert p["cost"] == pytest.approx(want) and p["metadata"]["length_m"] == pytest.approx(
+            straight, abs=0.01
+        )
+    # importing the export gives the same world graph back
+    again = site_world(parse_graph(orjson.dumps(graph), name), name="g").world
+    assert {(a.id, a.u, a.v, a.forward, a.reverse) for a in again.arcs.values()} == {
+        (a.id, a.u, a.v, a.forward, a.reverse) for a in world.arcs.values()
+    }
+    assert again.chains == world.chains
+    assert world.site is not None and again.site is not None
+    assert again.site.set_aside == world.site.set_aside
+
+
+def test_a_skip_edge_costs_its_chain() -> None:
+    from pipeline.model.site import parse_graph, site_world
+    from tests.site_graphs import skip_edges
+
+    world = site_world(parse_graph(orjson.dumps(skip_edges()), "s.geojson"), name="s").world
+    graph = route_graph_geojson(world, {10000: 2.0}, speed_cm_s=50.0)
+    edges = {f["properties"]["id"]: f["properties"] for f in graph["features"]
+             if "startid" in f["properties"]}  # fmt: skip
+    skip, near, far = edges[10004], edges[10000], edges[10002]  # 2-13 over 1; 2-1; 1-13
+    assert (skip["startid"], skip["endid"]) == (2, 13)
+    assert skip["cost"] == pytest.approx(near["cost"] + far["cost"])
+    assert near["cost"] == pytest.approx(4.0 * 100 / 50 * 2.0)  # 4 m at 0.5 m/s, weight 2
+    assert skip["metadata"]["arcs"] == [10000, 10002]
+    assert skip["metadata"]["weight"] == pytest.approx((4 * 2.0 + 6 * 1.0) / 10)
