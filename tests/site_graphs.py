@@ -22,7 +22,9 @@ def edge(i: int, s: int, e: int, **props: Any) -> dict[str, Any]:
     }
 
 
-def graph(nodes: list[tuple[int, float, float]], edges: list[tuple[int, int, int]]) -> dict[str, Any]:
+def graph(
+    nodes: list[tuple[int, float, float]], edges: list[tuple[int, int, int]]
+) -> dict[str, Any]:
     """A FeatureCollection of the nodes (id, x, y) and edges (id, start, end), each edge's
     geometry the straight line between its nodes."""
     xy = {i: [x, y] for i, x, y in nodes}

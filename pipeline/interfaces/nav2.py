@@ -208,7 +208,9 @@ def _edge_feature(
         "direction": "forward" if (first.u, first.v) == edge.path[:2] else "reverse",
         "type": first.type,
         "corridor": first.corridor,
-        "weight": w[0] if len(arcs) == 1 else sum(a.length * wi for a, wi in zip(arcs, w, strict=True)) / length,
+        "weight": w[0]
+        if len(arcs) == 1
+        else sum(a.length * wi for a, wi in zip(arcs, w, strict=True)) / length,
         "length_m": length,
         "speed_cm_s": speed_cm_s,
     }

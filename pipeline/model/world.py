@@ -343,7 +343,9 @@ def _site(raw: Any, origin: str) -> Site:
     )
 
 
-def _chains(raw: Any, nodes: dict[str, Node], arcs: dict[int, Arc], origin: str) -> dict[int, Chain]:
+def _chains(
+    raw: Any, nodes: dict[str, Node], arcs: dict[int, Arc], origin: str
+) -> dict[int, Chain]:
     """The ``chains`` of a site world, each checked against the arcs that list its edge."""
     between = {frozenset((a.u, a.v)): a for a in arcs.values()}
     out: dict[int, Chain] = {}

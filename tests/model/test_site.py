@@ -17,6 +17,7 @@ import pytest
 
 from pipeline.core import paths
 from pipeline.core.errors import SiteFileError, WorldSpecError
+from pipeline.model.datasets import RunSpec
 from pipeline.model.pomdp import compile_world, obs_code
 from pipeline.model.site import (
     RouteGraph,
@@ -27,7 +28,6 @@ from pipeline.model.site import (
     read_pgm,
     site_world,
 )
-from pipeline.model.datasets import RunSpec
 from pipeline.model.world import World, parse_world
 from pipeline.stages.simulate import simulate_run
 from tests.site_graphs import SHAPES
@@ -400,7 +400,13 @@ def test_skip_edges_run_along_the_chain_of_arcs_between_their_nodes() -> None:
     assert 10004 in w.arcs[10000].forward and 10005 in w.arcs[10000].reverse
     # 82-84 is no edge of its own: an arc only the chains 80-84 and 84-80 run along
     (arc,) = [a for a in w.arcs.values() if {a.u, a.v} == {"82", "84"}]
-    assert (arc.id, arc.u, arc.v, arc.forward, arc.reverse) == (10021, "82", "84", (10021,), (10022,))
+    assert (arc.id, arc.u, arc.v, arc.forward, arc.reverse) == (
+        10021,
+        "82",
+        "84",
+        (10021,),
+        (10022,),
+    )
     # the one-way skip 76 -> 80 makes 78 -> 80 no one-way arc: 78-80 has edges both ways
     assert w.chains[10020].path == ("76", "78", "80")
     assert not any(a.oneway for a in w.arcs.values())
@@ -416,7 +422,8 @@ def test_warehouse_aisles_and_skips() -> None:
     w = got.world
     assert w.chains[3002].path == ("21", "31", "41", "51")
     assert w.chains[3004].path == ("2", "12", "22", "32", "42", "52")
-    assert [(e.edge, e.start, e.end) for e in w.site.set_aside] == [(3005, 12, 12)]  # type: ignore[union-attr]
+    assert w.site is not None
+    assert [(e.edge, e.start, e.end) for e in w.site.set_aside] == [(3005, 12, 12)]
     assert w.arcs[1010].oneway and w.arcs[1011].oneway  # odd aisles one-way north
     assert min(a.length for a in w.arcs.values()) == pytest.approx(0.6)
     assert max(a.length for a in w.arcs.values()) == pytest.approx(10.0)
@@ -444,17 +451,23 @@ def test_close_nodes_and_crossings() -> None:
 def test_the_aws_sample_shapes_self_loop_is_set_aside() -> None:
     got = shape_import("one_way_and_loop")
     w = got.world
-    assert w.site is not None and [(e.edge, e.reason) for e in w.site.set_aside] == [(33, "a self-loop")]
+    assert w.site is not None and [(e.edge, e.reason) for e in w.site.set_aside] == [
+        (33, "a self-loop")
+    ]
     assert [a.oneway for a in (w.arcs[30], w.arcs[31], w.arcs[32])] == [True, True, True]
     assert "set_aside:\n    - {edge: 33, from: 4, to: 4, reason: a self-loop}" in got.text
 
 
 def test_an_edited_chain_that_disagrees_with_its_arcs_is_refused() -> None:
     text = shape_import("skip_edges").text
-    bad = text.replace("{edge: 10004, path: ['2', '1', '13']}", "{edge: 10004, path: ['2', '1', '76']}")
+    bad = text.replace(
+        "{edge: 10004, path: ['2', '1', '13']}", "{edge: 10004, path: ['2', '1', '76']}"
+    )
     with pytest.raises(WorldSpecError, match="no arc between 1 and 76"):
         parse_world(bad, "s.yaml")
-    bad = text.replace("{edge: 10004, path: ['2', '1', '13']}", "{edge: 10006, path: ['2', '1', '13']}")
+    bad = text.replace(
+        "{edge: 10004, path: ['2', '1', '13']}", "{edge: 10006, path: ['2', '1', '13']}"
+    )
     with pytest.raises(WorldSpecError, match="does not list it"):
         parse_world(bad, "s.yaml")
 

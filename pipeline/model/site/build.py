@@ -202,7 +202,9 @@ def _arcs_out(
             row["reverse"] = arc.reverse
         if site_map is not None:
             a, b = graph.nodes[arc.u], graph.nodes[arc.v]
-            sides = arc_sides(site_map, Node(str(arc.u), a.x, a.y, ""), Node(str(arc.v), b.x, b.y, ""))
+            sides = arc_sides(
+                site_map, Node(str(arc.u), a.x, a.y, ""), Node(str(arc.v), b.x, b.y, "")
+            )
             if "o" in sides[0] + sides[1]:
                 row["left"], row["right"] = sides
         out.append(row)

@@ -101,7 +101,9 @@ def _line_ends(geom: dict[str, Any]) -> tuple[tuple[float, float], tuple[float, 
 
 
 def _operation_types(ops: Any) -> tuple[str, ...]:
-    pairs = ops.items() if isinstance(ops, dict) else enumerate(ops if isinstance(ops, list) else [])
+    pairs = (
+        ops.items() if isinstance(ops, dict) else enumerate(ops if isinstance(ops, list) else [])
+    )
     return tuple(str(o.get("type", k)) if isinstance(o, dict) else str(k) for k, o in pairs)
 
 

@@ -55,7 +55,8 @@ class ImportLimits:
             x = finite(value)
             if x is None or x <= 0:
                 raise SiteFileError(f"{where}: limits.{key} must be a positive number")
-            out = replace(out, **{key: int(x) if known[key].type == "int" else x})
+            value_of: dict[str, Any] = {key: int(x) if known[key].type == "int" else x}
+            out = replace(out, **value_of)
         return out
 
     def changed(self) -> dict[str, int | float]:

@@ -57,7 +57,9 @@ class SiteMap:
         h, w = self.occ.shape
         inside = (col >= 0) & (col < w) & (row_up >= 0) & (row_up < h)
         out = np.full(np.shape(x), -1, dtype=np.int8)
-        out[inside] = self.occ[h - 1 - row_up[inside].astype(np.int64), col[inside].astype(np.int64)]
+        out[inside] = self.occ[
+            h - 1 - row_up[inside].astype(np.int64), col[inside].astype(np.int64)
+        ]
         return out
 
     def at(self, x: float, y: float) -> int:
@@ -84,7 +86,7 @@ def _header(data: bytes, path: Path) -> tuple[list[bytes], int]:
         start = pos
         while pos < len(head) and not head[pos : pos + 1].isspace() and pos - start < 16:
             pos += 1
-        if start == pos or pos >= len(head) and len(head) < len(data):
+        if start == pos or (pos >= len(head) and len(head) < len(data)):
             raise SiteFileError(f"{path}: truncated or overlong PGM header")
         tokens.append(head[start:pos])
     return tokens, pos
@@ -168,7 +170,9 @@ def _yaml(path: Path) -> Any:
     try:
         size = path.stat().st_size
         if size > MAX_MAP_YAML_BYTES:
-            raise SiteFileError(f"{path}: a map YAML of {size} bytes (at most {MAX_MAP_YAML_BYTES})")
+            raise SiteFileError(
+                f"{path}: a map YAML of {size} bytes (at most {MAX_MAP_YAML_BYTES})"
+            )
         return yaml.safe_load(path.read_text())
     except OSError as exc:
         raise SiteFileError(f"{path}: cannot read the map ({exc.strerror})") from exc
@@ -210,7 +214,9 @@ def read_map(path: Path, limits: ImportLimits | None = None) -> SiteMap:
     occ_t, free_t = _number(raw, "occupied_thresh", path), _number(raw, "free_thresh", path)
     negate = raw["negate"]
     if isinstance(negate, bool) or negate not in (0, 1) or not 0 <= free_t <= occ_t <= 1:
-        raise SiteFileError(f"{path}: negate must be 0 or 1, 0 <= free_thresh <= occupied_thresh <= 1")
+        raise SiteFileError(
+            f"{path}: negate must be 0 or 1, 0 <= free_thresh <= occupied_thresh <= 1"
+        )
     image = str(raw["image"])
     pix = read_pgm(path.parent / image, limits)
     maxval = max(int(pix.max()), 1)

@@ -143,7 +143,11 @@ def _directed(graph: RouteGraph, layout: Layout) -> dict[tuple[int, int], list[G
             continue
         layout.edges[e.id] = e
         if u == v:
-            why = "a self-loop" if e.start == e.end else f"its nodes {e.start} and {e.end} are one place"
+            why = (
+                "a self-loop"
+                if e.start == e.end
+                else f"its nodes {e.start} and {e.end} are one place"
+            )
             layout.set_aside.append((e, why))
             layout.changes.append(
                 f"edge {e.id} ({e.start}-{e.end}) is {why}: set aside, no arc"
@@ -166,9 +170,7 @@ def _directed(graph: RouteGraph, layout: Layout) -> dict[tuple[int, int], list[G
     return directed
 
 
-def _through(
-    u: int, v: int, xy: dict[int, tuple[float, float]], grid: _Grid
-) -> list[int]:
+def _through(u: int, v: int, xy: dict[int, tuple[float, float]], grid: _Grid) -> list[int]:
     """The places an edge u -> v passes through, in order from u."""
     (x0, y0), (x1, y1) = xy[u], xy[v]
     length = math.hypot(x1 - x0, y1 - y0)
