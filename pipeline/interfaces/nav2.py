@@ -17,7 +17,7 @@ graph: its nodes (and the aliases merged into them) and edges keep their origina
 one-way arc gives only its one edge. An edge the import split at the nodes it passes through (a
 chain) is written once, under its own id, from its first node to its last along the chain's
 nodes, its cost the chain's arcs' summed; an edge the import set aside (a self-loop) is written
-back with cost 0. Other worlds get ids that are stable when the world gains (or
+back with cost 0; an edge from or to a node merged into another keeps its own start and end ids. Other worlds get ids that are stable when the world gains (or
 loses) a node or an arc: a node's id is derived from its name (CRC-32 modulo 2^30, a collision
 resolved by the next free id in name order), an edge's from its arc id (2^30 + 2 x arc id, + 1
 for reverse). The names and arc ids are kept in ``metadata``.
@@ -217,6 +217,8 @@ def _edge_feature(
     if len(arcs) > 1:
         meta["arcs"] = [a.id for a in arcs]
     start, end = ids[edge.path[0]], ids[edge.path[-1]]
+    if world.site is not None:
+        start, end = world.site.alias_ends.get(edge.id, (start, end))
     return _feature(edge.id, start, end, cost, overridable, meta, coords)
 
 

@@ -102,6 +102,8 @@ class Site:
     map_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x, y (m), yaw (rad) of cell (0, 0)
     map_size: tuple[int, int] = (0, 0)  # width, height in map cells
     set_aside: tuple[SetAside, ...] = ()
+    # an edge's own nav2 start and end ids where one is an alias of its arc's node
+    alias_ends: dict[int, tuple[int, int]] = field(default_factory=dict)
     changes: tuple[str, ...] = ()  # one line each: what the import changed and why
     max_cells: int = MAX_SITE_CELLS
 
@@ -330,6 +332,9 @@ def _site(raw: Any, origin: str) -> Site:
         for e in raw.get("set_aside", []) or []
     )
     limits = raw.get("limits", {}) or {}
+    alias_ends = {
+        int(e["edge"]): (int(e["from"]), int(e["to"])) for e in raw.get("alias_ends", []) or []
+    }
     return Site(
         graph=str(raw["graph"]),
         frame=str(raw.get("frame", "map")),
@@ -338,6 +343,7 @@ def _site(raw: Any, origin: str) -> Site:
         map_origin=(ox, oy, oyaw),
         map_size=(w, h),
         set_aside=set_aside,
+        alias_ends=alias_ends,
         changes=tuple(str(c) for c in raw.get("changes", []) or []),
         max_cells=int(limits.get("max_cells", MAX_SITE_CELLS)),
     )
@@ -591,6 +597,10 @@ def _check_nav2_ids(
         if e not in chains or a.id == chains[e].arcs[0]
     ]
     named += [(e.edge, "a set-aside edge") for e in site.set_aside]
+    place = {i: n.id for n in nodes.values() for i in (n.nav2_id, *n.aliases)}
+    for eid, ends in site.alias_ends.items():
+        if any(i not in place for i in ends):
+            raise WorldSpecError(f"{origin}: alias_ends of edge {eid} name a node not in the world")
     for c in chains.values():
         listed = sorted(a.id for a in arcs.values() if c.edge in (*a.forward, *a.reverse))
         if listed != sorted(c.arcs):

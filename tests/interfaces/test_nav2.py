@@ -297,15 +297,14 @@ def test_every_graph_round_trips_through_import_and_export(name: str) -> None:
     assert set(ids) == set(orig)  # none invented, none lost
     where = {f["properties"]["id"]: f["geometry"]["coordinates"] for f in src["features"]
              if f["geometry"]["type"] == "Point"}  # fmt: skip
-    place = {i: n.id for n in world.nodes.values() for i in (n.nav2_id, *n.aliases)}
     for f in graph["features"]:
         p, o = f["properties"], orig[f["properties"]["id"]]
         if f["geometry"]["type"] == "Point":
             assert math.dist(f["geometry"]["coordinates"], o["geometry"]["coordinates"][:2]) < 1e-3
             continue
         q = o["properties"]
-        # direction: from its start node to its end node (or the node it was merged into)
-        assert place[p["startid"]] == place[q["startid"]] and place[p["endid"]] == place[q["endid"]]
+        # direction: from its own start node to its own end node
+        assert (p["startid"], p["endid"]) == (q["startid"], q["endid"])
         # length: its nodes' distance (a split edge's way bends by at most 5 cm at a node)
         straight = math.dist(where[q["startid"]][:2], where[q["endid"]][:2])
         assert _length(f["geometry"]["coordinates"]) == pytest.approx(straight, abs=0.01)

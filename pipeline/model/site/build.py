@@ -4,7 +4,8 @@ What the world keeps and what it defaults:
 - node name = the nav2 node id as text; ``nav2`` = that id; ``aliases`` = the ids merged into it.
 - arc: ``forward`` / ``reverse`` = the ids of the edges along it from -> to / to -> from (a split
   edge is listed on every arc of its way, and its way is in ``chains``); a self-loop is in
-  ``site.set_aside``; what the import changed is in ``site.changes``.
+  ``site.set_aside``; an edge from or to an alias has its own ends in ``site.alias_ends``; what
+  the import changed is in ``site.changes``.
 - arc type: ``metadata.type`` (or ``arc_type``) when it is one of world.ARC_TYPES, else "door"
   when an operation's type names a door (e.g. open_door), else "corridor".
 - corridor: from the ``--extra`` file's ``corridors`` when it names an edge along the arc, else
@@ -222,6 +223,14 @@ def _site_section(
             "origin": list(site_map.origin),
             "size": list(site_map.size),
         }
+    set_aside = {e.id for e, _ in lay.set_aside}
+    moved = [
+        {"edge": e.id, "from": e.start, "to": e.end}
+        for eid, e in sorted(lay.edges.items())
+        if eid not in set_aside and (lay.canon[e.start], lay.canon[e.end]) != (e.start, e.end)
+    ]
+    if moved:  # edges of a node merged into another: the export gives them back their own
+        site["alias_ends"] = moved
     if lay.set_aside:
         site["set_aside"] = [
             {"edge": e.id, "from": e.start, "to": e.end, "reason": why} for e, why in lay.set_aside
@@ -340,7 +349,7 @@ def world_text(spec: dict[str, Any], inputs: list[str]) -> str:
         elif isinstance(value, dict):
             lines.append(f"{key}:")
             for k, v in value.items():
-                if isinstance(v, list) and k in ("set_aside", "changes"):
+                if isinstance(v, list) and k in ("alias_ends", "set_aside", "changes"):
                     lines.append(f"  {k}:")
                     lines.extend(f"    - {_flow(item)}" for item in v)
                 else:
