@@ -601,8 +601,12 @@ def _check_nav2_ids(
     for eid, ends in site.alias_ends.items():
         if any(i not in place for i in ends):
             raise WorldSpecError(f"{origin}: alias_ends of edge {eid} name a node not in the world")
+    listing: dict[int, list[int]] = {}
+    for a in arcs.values():
+        for e in {*a.forward, *a.reverse} & chains.keys():
+            listing.setdefault(e, []).append(a.id)
     for c in chains.values():
-        listed = sorted(a.id for a in arcs.values() if c.edge in (*a.forward, *a.reverse))
+        listed = sorted(listing.get(c.edge, []))
         if listed != sorted(c.arcs):
             raise WorldSpecError(
                 f"{origin}: edge {c.edge} is listed on arcs {listed}, its chain runs along"

@@ -35,6 +35,7 @@ from pipeline.model.site.mapfile import SiteMap, arc_sides, map_warnings, read_m
 from pipeline.model.site.shapes import Layout, layout
 from pipeline.model.world import ARC_TYPES, Node, World, parse_world, segments
 
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml's emitter, same text
 STRAIGHT_DEG = 20.0  # arcs through a node within this of straight on share a corridor
 MAX_EXTRA_BYTES = 1 << 20
 EXTRA_KEYS = frozenset(
@@ -169,12 +170,16 @@ def check_size(graph: RouteGraph, limits: ImportLimits) -> None:
 
 
 def _nodes_out(graph: RouteGraph, lay: Layout, degree: dict[int, set[int]]) -> list[dict[str, Any]]:
+    merged: dict[int, list[int]] = {}
+    for a, c in sorted(lay.canon.items()):
+        if a != c:
+            merged.setdefault(c, []).append(a)
     out = []
     for nid in sorted(set(lay.canon.values())):
         n = graph.nodes[nid]
         kind = n.kind or ("end" if len(degree.get(nid, ())) == 1 else "junction")
         row: dict[str, Any] = {"id": str(nid), "x": n.x, "y": n.y, "kind": kind, "nav2": nid}
-        aliases = sorted(a for a, c in lay.canon.items() if c == nid and a != nid)
+        aliases = merged.get(nid, [])
         if aliases:
             row["aliases"] = aliases
         out.append(row)
@@ -322,7 +327,7 @@ def site_world(
 
 def _flow(v: Any) -> str:
     """One value as a single line of flow-style YAML."""
-    text = str(yaml.safe_dump(v, default_flow_style=True, sort_keys=False, width=10**6))
+    text = str(yaml.dump(v, Dumper=_DUMPER, default_flow_style=True, sort_keys=False, width=10**6))
     return text.removesuffix("\n").removesuffix("\n...").strip()
 
 
