@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import re
@@ -18,6 +19,7 @@ import pytest
 from pipeline.core import paths
 from pipeline.core.errors import SiteFileError, WorldSpecError
 from pipeline.model.datasets import RunSpec
+from pipeline.model.planner import Planner
 from pipeline.model.pomdp import compile_world, obs_code
 from pipeline.model.site import (
     RouteGraph,
@@ -388,6 +390,13 @@ def test_each_shape_imports_to_a_world_the_simulator_drives(name: str, tmp_path:
     stops = tuple(w.tasks.stops[:3])
     sim = simulate_run(RunSpec("r", "t", str(spec), 7, datetime(2026, 3, 2, 9), stops=stops))
     assert sim.meta.extra["outcome"] == "all legs reached"
+    # the planner routes between every two stops, one-way arcs only their way
+    planner = Planner(w, None)
+    for a, b in itertools.permutations(w.tasks.stops[:4], 2):
+        plan = planner.plan(a, b, datetime(2026, 3, 2, 9))
+        assert plan.nodes[0] == a and plan.nodes[-1] == b
+        for u, arc in zip(plan.nodes, plan.arcs, strict=False):
+            assert not w.arcs[arc].oneway or w.arcs[arc].u == u
 
 
 def test_skip_edges_run_along_the_chain_of_arcs_between_their_nodes() -> None:
@@ -560,3 +569,20 @@ def test_world_import_prints_a_site_files_fault_in_one_line(
     assert main(["world", "import", str(bad), "--out", str(tmp_path / "w.yaml")]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith(f"sitcost: {bad}: feature 0 (node id 1): coordinates [1e+308")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "fault"),
+    [
+        ("x: 20.9, y: 0.0", "x: 1.0e+7, y: 0.0", "over site.limits max_cells"),
+        ("x: 20.9, y: 0.0", "x: 1.0e+308, y: -1.0e+308", "over site.limits max_cells"),
+        ("    - {edge: 104, from: 4, to: 5}", "    - {edge: 104, from: 77, to: 5}", "alias_ends"),
+    ],
+)
+def test_a_hostile_site_world_spec_is_refused_before_it_is_compiled(
+    old: str, new: str, fault: str
+) -> None:
+    text = shape_import("close_nodes").text
+    assert old in text
+    with pytest.raises(WorldSpecError, match=fault):
+        parse_world(text.replace(old, new), "w.yaml")
