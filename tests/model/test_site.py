@@ -533,6 +533,10 @@ def _hostile_cases(d: Path) -> list[tuple[list[str], str]]:
         ("large", "image: large.pgm\nresolution: 0.05\n"),
     ):
         (d / f"{name}.yaml").write_text(body + "origin: [0, 0, 0]\n")
+    for name in ("100mb.geojson", "100mb.pgm", "100mb-extra.yaml"):  # sparse: nothing to write
+        with (d / name).open("wb") as f:
+            f.truncate(100 << 20)
+    (d / "100mb.yaml").write_text("image: 100mb.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
     ok = str(d / "ok.geojson")
     return [
         ([str(d / "far.geojson")], "far.geojson: the nodes span 1e+07 m, over limits.max_extent_m"),
@@ -545,6 +549,12 @@ def _hostile_cases(d: Path) -> list[tuple[list[str], str]]:
         ([ok, "--map", str(d / "tiny.yaml")], "tiny.yaml: resolution 1e-09 m per cell is outside"),
         ([ok, "--map", str(d / "p2.yaml")], "p2.pgm: a P2 pixel is not a number (b'x' at byte 11"),
         ([ok, "--map", str(d / "large.yaml")], ""),  # 16 MB of P2 text imports within 1 GiB
+        ([str(d / "100mb.geojson")], "the graph file is 104857600 bytes, over limits.max_graph"),
+        (
+            [ok, "--map", str(d / "100mb.yaml")],
+            "the map image is 104857600 bytes, over limits.max_map",
+        ),
+        ([ok, "--extra", str(d / "100mb-extra.yaml")], "104857600 bytes (an extra file is at most"),
     ]
 
 

@@ -1,7 +1,8 @@
 """How large a site the import takes on: checked before anything is allocated for it.
 
-A route graph is read as text whole, and its world compiles to about one POMDP cell per metre of
-arc, so the file sizes, the site's extent and its total arc length bound the import's memory.
+A route graph is read as text whole (parsed, about 10 bytes of memory per byte of GeoJSON), and
+its world compiles to about one POMDP cell per metre of arc, so the file sizes, the site's extent
+and its total arc length bound the import's memory (within 1 GiB at the defaults).
 Each limit can be raised in the ``--extra`` file (``limits: {max_cells: 200000}``); the error
 that a limit stops an import with names that key.
 """
@@ -34,8 +35,8 @@ def finite(v: Any) -> float | None:
 class ImportLimits:
     """Bounds of one import (see the module doc)."""
 
-    max_graph_bytes: int = 32 << 20  # the GeoJSON file (a 10,000-node graph is ~3 MB)
-    max_map_bytes: int = 128 << 20  # the PGM image file
+    max_graph_bytes: int = 8 << 20  # the GeoJSON file (a 10,000-node graph is ~3 MB)
+    max_map_bytes: int = 64 << 20  # the PGM image file
     max_map_cells: int = 64_000_000  # width x height of the map image
     max_extent_m: float = 10_000.0  # the larger side of the nodes' bounding box
     max_cells: int = MAX_SITE_CELLS  # POMDP cells: about one per metre of arc, plus the nodes

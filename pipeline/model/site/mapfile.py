@@ -92,24 +92,28 @@ def _header(data: bytes, path: Path) -> tuple[list[bytes], int]:
     return tokens, pos
 
 
-def _p2_pixels(body: bytes, n: int, path: Path) -> np.ndarray:
-    """The first n whitespace-separated decimal pixels of a P2 body, int64."""
+def _p2_pixels(body: memoryview, n: int, maxval: int, path: Path) -> np.ndarray:
+    """The first n whitespace-separated decimal pixels of a P2 body (at most maxval), read a
+    chunk at a time into the image's own dtype."""
     bad = _NOT_P2.search(body)
     if bad is not None:
         raise SiteFileError(
             f"{path}: a P2 pixel is not a number ({bad.group()!r} at byte {bad.start()} of the pixels)"
         )
-    out = np.zeros(n, dtype=np.int64)
+    out = np.zeros(n, dtype=np.uint8 if maxval < 256 else np.uint16)
     got, pos, chunk = 0, 0, 1 << 20
     while got < n and pos < len(body):
-        end = pos + chunk
-        while end < len(body) and not body[end : end + 1].isspace():
+        end = min(pos + chunk, len(body))
+        while end < len(body) and body[end] not in b" \t\r\n\v\f":
             end += 1  # cut between two numbers
-        tokens = body[pos:end].split()[: n - got]
+        tokens = bytes(body[pos:end]).split()[: n - got]
         if any(len(t) > 6 for t in tokens):
             raise SiteFileError(f"{path}: a P2 pixel has more than 6 digits")
-        out[got : got + len(tokens)] = np.fromiter(map(int, tokens), np.int64, len(tokens))
-        got, pos = got + len(tokens), end
+        vals = np.fromiter(map(int, tokens), np.int64, len(tokens))
+        if len(vals) and int(vals.max()) > maxval:
+            raise SiteFileError(f"{path}: a PGM pixel exceeds maxval {maxval}")
+        out[got : got + len(vals)] = vals
+        got, pos = got + len(vals), end
     if got < n:
         raise SiteFileError(f"{path}: PGM pixels truncated ({got} of {n})")
     return out
@@ -142,16 +146,13 @@ def read_pgm(path: Path, limits: ImportLimits | None = None) -> np.ndarray:
         raise too_large(path, fact, "max_map_cells", limits.max_map_cells)
     dtype = np.dtype(np.uint8) if maxval < 256 else np.dtype(np.uint16)
     if magic == b"P2":
-        vals = _p2_pixels(data[pos:], w * h, path)
-        if int(vals.max()) > maxval:
-            raise SiteFileError(f"{path}: a PGM pixel exceeds maxval {maxval}")
-        return vals.astype(dtype).reshape(h, w)
+        return _p2_pixels(memoryview(data)[pos:], w * h, maxval, path).reshape(h, w)
     body = memoryview(data)[pos + 1 :]
     raw_dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
     if len(body) < w * h * raw_dtype.itemsize:
         got = len(body) // raw_dtype.itemsize
         raise SiteFileError(f"{path}: PGM pixels truncated ({got} of {w * h})")
-    vals = np.frombuffer(body, dtype=raw_dtype, count=w * h).astype(dtype)
+    vals = np.frombuffer(body, dtype=raw_dtype, count=w * h).astype(dtype, copy=False)
     if int(vals.max()) > maxval:
         raise SiteFileError(f"{path}: a PGM pixel exceeds maxval {maxval}")
     return vals.reshape(h, w)
