@@ -536,6 +536,14 @@ def _hostile_cases(d: Path) -> list[tuple[list[str], str]]:
     for name in ("100mb.geojson", "100mb.pgm", "100mb-extra.yaml"):  # sparse: nothing to write
         with (d / name).open("wb") as f:
             f.truncate(100 << 20)
+    laughs = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n"
+        for p, c in zip("abcdefgh", "bcdefghi", strict=True)
+    )
+    (d / "bomb.yaml").write_text(laughs + "schedule: *i\n")
+    (d / "deep.yaml").write_text(
+        "image: m.pgm\nresolution: 0.05\norigin: " + "[" * 100 + "]" * 100
+    )
     (d / "100mb.yaml").write_text("image: 100mb.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
     ok = str(d / "ok.geojson")
     return [
@@ -554,7 +562,9 @@ def _hostile_cases(d: Path) -> list[tuple[list[str], str]]:
             [ok, "--map", str(d / "100mb.yaml")],
             "the map image is 104857600 bytes, over limits.max_map",
         ),
-        ([ok, "--extra", str(d / "100mb-extra.yaml")], "104857600 bytes (an extra file is at most"),
+        ([ok, "--extra", str(d / "100mb-extra.yaml")], "104857600 bytes (extra files are at most"),
+        ([ok, "--extra", str(d / "bomb.yaml")], "bomb.yaml: YAML aliases are not allowed"),
+        ([ok, "--map", str(d / "deep.yaml")], "deep.yaml: nested deeper than 32 levels"),
     ]
 
 

@@ -30,14 +30,13 @@ import yaml
 
 from pipeline.core.errors import SiteFileError, WorldSpecError
 from pipeline.model.site.graph import GraphEdge, RouteGraph, read_graph
-from pipeline.model.site.limits import ImportLimits, too_large
+from pipeline.model.site.limits import ImportLimits, load_yaml, too_large
 from pipeline.model.site.mapfile import SiteMap, arc_sides, map_warnings, read_map
 from pipeline.model.site.shapes import Layout, layout
 from pipeline.model.world import ARC_TYPES, Node, World, parse_world, segments
 
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml's emitter, same text
 STRAIGHT_DEG = 20.0  # arcs through a node within this of straight on share a corridor
-MAX_EXTRA_BYTES = 1 << 20
 EXTRA_KEYS = frozenset(
     {
         "description",
@@ -365,18 +364,7 @@ def world_text(spec: dict[str, Any], inputs: list[str]) -> str:
 
 
 def _read_extra(extra_path: Path) -> dict[str, Any]:
-    try:
-        size = Path(extra_path).stat().st_size
-        if size > MAX_EXTRA_BYTES:
-            raise SiteFileError(f"{extra_path}: {size} bytes (an extra file is at most 1 MiB)")
-        extra = yaml.safe_load(Path(extra_path).read_text()) or {}
-    except OSError as exc:
-        raise SiteFileError(f"{extra_path}: cannot read ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise SiteFileError(f"{extra_path}: not text (byte {exc.start} is not UTF-8)") from exc
-    except yaml.YAMLError as exc:
-        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
-        raise SiteFileError(f"{extra_path}: not valid YAML ({first})") from exc
+    extra = load_yaml(Path(extra_path), "extra") or {}
     if not isinstance(extra, dict):
         raise SiteFileError(f"{extra_path}: must be a mapping")
     return extra

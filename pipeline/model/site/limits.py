@@ -11,12 +11,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Any
+
+import yaml
 
 from pipeline.core.errors import SiteFileError
 from pipeline.model.world import MAX_SITE_CELLS
 
 MAX_COORD_M = 1e9  # a node coordinate beyond this is not a site's (float32 keeps ~100 m there)
+MAX_YAML_BYTES = 1 << 20  # a map YAML or an extra file
+MAX_YAML_DEPTH = 32  # nested mappings and lists in one
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def finite(v: Any) -> float | None:
@@ -76,3 +82,31 @@ def too_large(path: object, fact: str, limit: str, value: float) -> SiteFileErro
         f"{path}: {fact}, over limits.{limit} = {value:.6g}"
         " (raise it in the --extra file if the site is really this large)"
     )
+
+
+def load_yaml(path: Path, what: str) -> Any:
+    """A small YAML file (a map's, the extra file): at most MAX_YAML_BYTES, MAX_YAML_DEPTH deep,
+    no aliases (an anchor bomb is a few bytes that expand to gigabytes once walked)."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise SiteFileError(f"{path}: {size} bytes ({what} files are at most {MAX_YAML_BYTES})")
+        text = path.read_text()
+        depth = 0
+        for event in yaml.parse(text, Loader=_LOADER):
+            if isinstance(event, yaml.AliasEvent):
+                raise SiteFileError(f"{path}: YAML aliases are not allowed in {what} files")
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_YAML_DEPTH:
+                    raise SiteFileError(f"{path}: nested deeper than {MAX_YAML_DEPTH} levels")
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
+        return yaml.load(text, Loader=_LOADER)
+    except OSError as exc:
+        raise SiteFileError(f"{path}: cannot read the {what} file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise SiteFileError(f"{path}: not text (byte {exc.start} is not UTF-8)") from exc
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        raise SiteFileError(f"{path}: not valid YAML ({first})") from exc

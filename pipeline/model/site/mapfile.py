@@ -15,17 +15,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from pipeline.core.errors import SiteFileError
 from pipeline.model.site.graph import RouteGraph
-from pipeline.model.site.limits import ImportLimits, finite, too_large
+from pipeline.model.site.limits import ImportLimits, finite, load_yaml, too_large
 from pipeline.model.world import Node, arc_cells
 
 SIDE_FROM_M, SIDE_TO_M = 0.25, 1.5  # a side is open if the map is free all this way out
 SAMPLE_M = 0.025  # the map is sampled at half its resolution, but never finer than this
 RESOLUTION_M = (1e-3, 100.0)  # metres per cell a map may have
-MAX_MAP_YAML_BYTES = 1 << 20
 MAX_HEADER_BYTES = 1 << 16  # a PGM header (with its comments) ends within this
 _NOT_P2 = re.compile(rb"[^0-9 \t\r\n\v\f]")
 
@@ -167,23 +165,6 @@ def _number(raw: Any, key: str, path: Path) -> float:
     return x
 
 
-def _yaml(path: Path) -> Any:
-    try:
-        size = path.stat().st_size
-        if size > MAX_MAP_YAML_BYTES:
-            raise SiteFileError(
-                f"{path}: a map YAML of {size} bytes (at most {MAX_MAP_YAML_BYTES})"
-            )
-        return yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise SiteFileError(f"{path}: cannot read the map ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise SiteFileError(f"{path}: not text (byte {exc.start} is not UTF-8)") from exc
-    except yaml.YAMLError as exc:
-        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
-        raise SiteFileError(f"{path}: not valid YAML ({first})") from exc
-
-
 def read_map(path: Path, limits: ImportLimits | None = None) -> SiteMap:
     """Read a map-server map (YAML + PGM) as nav2's map_server classifies its cells.
 
@@ -192,7 +173,7 @@ def read_map(path: Path, limits: ImportLimits | None = None) -> SiteMap:
     scale alike: occupancy only).
     """
     path = Path(path)
-    raw = _yaml(path)
+    raw = load_yaml(path, "map YAML")
     if not isinstance(raw, dict):
         raise SiteFileError(f"{path}: a map YAML must be a mapping")
     for key in ("image", "resolution", "origin"):
