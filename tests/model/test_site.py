@@ -541,9 +541,7 @@ def _hostile_cases(d: Path) -> list[tuple[list[str], str]]:
         for p, c in zip("abcdefgh", "bcdefghi", strict=True)
     )
     (d / "bomb.yaml").write_text(laughs + "schedule: *i\n")
-    (d / "deep.yaml").write_text(
-        "image: m.pgm\nresolution: 0.05\norigin: " + "[" * 100 + "]" * 100
-    )
+    (d / "deep.yaml").write_text("image: m.pgm\nresolution: 0.05\norigin: " + "[" * 100 + "]" * 100)
     (d / "100mb.yaml").write_text("image: 100mb.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
     ok = str(d / "ok.geojson")
     return [
