@@ -255,13 +255,17 @@ def _compile(world: World, noise: Noise) -> Model:
     trans = _transitions(nbr, arrive, ptr, noise)
     true_obs, obs_lik = _observations(world, nbr, nbr_arc, heading_deg, ptr, noise, open_sides)
 
+    at_node: dict[str, list[int]] = {}
+    for a in world.arcs.values():  # World.arcs_of, for every node at once
+        for nid in {a.u, a.v}:
+            at_node.setdefault(nid, []).append(a.id)
     arc_ptr = [0]
     idx: list[int] = []
     for c in range(n_cells):
         if cell_arc[c] >= 0:
             arcs = [cell_arc[c]]
         else:
-            arcs = sorted(a.id for a in world.arcs_of(node_ids[cell_node[c]]))
+            arcs = sorted(at_node.get(node_ids[cell_node[c]], []))
         for _ in range(int(n_head[c])):
             idx.extend(arcs)
             arc_ptr.append(len(idx))
