@@ -256,9 +256,9 @@ def _compile(world: World, noise: Noise) -> Model:
     true_obs, obs_lik = _observations(world, nbr, nbr_arc, heading_deg, ptr, noise, open_sides)
 
     at_node: dict[str, list[int]] = {}
-    for a in world.arcs.values():  # World.arcs_of, for every node at once
-        for nid in {a.u, a.v}:
-            at_node.setdefault(nid, []).append(a.id)
+    for each in world.arcs.values():  # World.arcs_of, for every node at once
+        for nid in {each.u, each.v}:
+            at_node.setdefault(nid, []).append(each.id)
     arc_ptr = [0]
     idx: list[int] = []
     for c in range(n_cells):
