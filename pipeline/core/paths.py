@@ -1,7 +1,8 @@
 """Every path the project reads or writes, in one place.
 
 The data root defaults to ``data/<dataset>`` under the repository and is overridden with the
-``SITCOST_DATA`` environment variable or the ``--data`` option of every command.
+``SITCOST_DATA`` environment variable or the ``--data`` option of every command: a path, or a
+``file://`` URL of one (:func:`data_root`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,9 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+from pipeline.core.errors import UsageError
 
 PACKAGE = Path(__file__).resolve().parents[1]
 REPO = PACKAGE.parent
@@ -48,10 +52,40 @@ def spec_path(name_or_path: str | Path, folder: Path) -> Path:
     return p if p.suffix else folder / f"{name_or_path}.yaml"
 
 
+# a URL scheme: letters, digits, + - . after a letter, then "://" (a Windows drive "C:\\" is none)
+_SCHEME = re.compile(r"([A-Za-z][A-Za-z0-9+.-]*)://")
+
+
+def data_root(text: str) -> Path:
+    """The data root that ``--data`` or $SITCOST_DATA names: a path, or ``file:///abs/path``
+    (``file://localhost/abs/path``; percent-escapes decoded). UsageError for any other URL
+    (object storage is not supported yet) or a file URL of another host."""
+    m = _SCHEME.match(text)
+    if m is None:
+        return Path(text)
+    scheme = m.group(1).lower()
+    if scheme != "file":
+        raise UsageError(
+            f"{text}: {scheme}:// data roots (object storage) are not supported yet: "
+            "give a local path or a file:// URL"
+        )
+    url = urlsplit(text)
+    if url.netloc not in ("", "localhost"):
+        raise UsageError(f"{text}: a file:// URL of another host ({url.netloc}): give a local path")
+    if url.query or url.fragment or not url.path:
+        raise UsageError(f"{text}: a file:// data root is file:///absolute/path, nothing after it")
+    return Path(unquote(url.path))
+
+
+def default_data() -> str:
+    """The data root as given: $SITCOST_DATA, else ``data/default`` in the repository (a
+    command's --data default, read by :func:`data_root` with what the command line gives)."""
+    return os.environ.get("SITCOST_DATA") or str(REPO / "data" / "default")
+
+
 def default_root() -> Path:
-    """The data root: $SITCOST_DATA, else ``data/default`` in the repository."""
-    env = os.environ.get("SITCOST_DATA")
-    return Path(env) if env else REPO / "data" / "default"
+    """The data root: :func:`default_data` as :func:`data_root` reads it."""
+    return data_root(default_data())
 
 
 @dataclass(frozen=True)

@@ -482,7 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"sitcost {pipeline.__version__}")
     p.add_argument(
         "--data",
-        default=str(paths.default_root()),
+        default=paths.default_data(),
         help="data root of the dataset (default $SITCOST_DATA or data/default)",
     )
     sub = p.add_subparsers(dest="command", required=True)
@@ -660,6 +660,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     fn: Handler = args.fn
     try:
+        args.data = str(paths.data_root(args.data))  # a file:// URL read as its path
         if args.command in READS_DATA and not Path(args.data).is_dir():
             raise UsageError(f"{args.data}: no such data root (--data, or $SITCOST_DATA)")
         return fn(args)

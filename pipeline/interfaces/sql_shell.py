@@ -569,11 +569,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pipeline.interfaces.sql_shell [--data D] sql ...``: the command without the full CLI."""
     parser = argparse.ArgumentParser(prog="python -m pipeline.interfaces.sql_shell")
-    parser.add_argument("--data", default=str(paths.default_root()), help="data root")
+    parser.add_argument("--data", default=paths.default_data(), help="data root")
     sub = parser.add_subparsers(dest="command", required=True)
     register(sub)
     args = parser.parse_args(argv)
     try:
+        args.data = str(paths.data_root(args.data))
         code: int = args.fn(args)
         return code
     except SitcostError as exc:

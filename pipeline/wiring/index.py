@@ -3,10 +3,12 @@ checks an unchanged trace by a few stats instead of reading its manifests and pa
 
 ``<root>/manifests/processed.parquet`` (replaced atomically, whole), one row per trace that
 ``shells.process_trace`` left at a fixed point (a second call would do nothing): its raw file's
-absolute path and key, the three stages' settings keys, the stored world its later stages
-read, and the (size, mtime_ns, inode) of every file process_trace decides from: its three
-manifests, its partitions and that world. A trace is up to date when all of these are what the
-row says; anything else (a changed raw file or setting, a removed or altered partition, manifest
+path and key, the three stages' settings keys, the stored world its later stages read, and the
+(size, mtime_ns) of every file process_trace decides from: its three manifests, its partitions
+and that world. Paths are relative to the data root (POSIX separators; a raw file outside it
+stays absolute), and no inode is kept: a root copied with its times (``cp -a``) or moved is up
+to date where it lands, and its index the same bytes. A trace is up to date when all of these
+are what the row says; anything else (a changed raw file or setting, a removed or altered partition, manifest
 or world, no row) sends it through process_trace, which decides as before; a manifest or
 partition rewritten by anything but its stages makes them all run again. Traces that are no
 fixed point get no row: a rejection for a vanished input (no key), a run that raised, a trace
@@ -29,11 +31,11 @@ from pipeline.core.atomic import write_atomic
 from pipeline.core.paths import DataPaths
 from pipeline.core.tables import PART
 
-FORMAT = "2"
+FORMAT = "3"  # 2: absolute paths and inodes, read as no index (checked the slow way)
 # the partitions process_trace decides from (shells._OUTPUTS: it reruns a stage whose are gone)
 TABLES = ("traces", "steps", "beliefs", "viterbi", "events")
 STAGES = ("ingest", "viterbi", "traversals")
-_MISSING = (-1, -1, -1)
+_MISSING = (-1, -1)
 _SCHEMA = pa.schema(
     [
         ("trace", pa.string()),
@@ -48,30 +50,64 @@ _SCHEMA = pa.schema(
 
 class Row(NamedTuple):  # a tuple: 100,000 of them are made in a blink, a dataclass's are not
     trace: str
-    raw: str  # the input file's absolute path
+    raw: str  # the input file's path: relative to the data root inside it, else absolute
     raw_key: str  # shells.file_key of it
     settings: str  # the stages' settings keys
-    world: str  # the stored world file the later stages read; "" for none
-    stats: bytes  # (size, mtime_ns, inode) of files(), packed
+    world: str  # the stored world file the later stages read, relative to the root; "" for none
+    stats: bytes  # (size, mtime_ns) of files(), packed
 
 
 def index_file(dp: DataPaths) -> Path:
     return dp.manifests / "processed.parquet"
 
 
+def world_file(world_hash: str) -> str:
+    """The Row.world of a stored world: its file relative to the data root."""
+    return f"worlds/{world_hash}.yaml"
+
+
+class Root:
+    """A data root's path prefixes, made once: stored paths are relative to them."""
+
+    def __init__(self, dp: DataPaths) -> None:
+        self.dir = os.path.join(str(dp.root), "")
+        prefixes = {os.path.join(os.path.abspath(dp.root), ""), os.path.join(_real(dp.root), "")}
+        self._prefixes = sorted(prefixes, key=len, reverse=True)
+
+    def relative(self, path: str) -> str:
+        """An absolute path as an index stores it: relative to the root (POSIX separators)
+        when inside it, else unchanged."""
+        for p in self._prefixes:
+            if path.startswith(p) and len(path) > len(p):
+                return path[len(p) :].replace(os.sep, "/")
+        return path
+
+    def full(self, stored: str) -> str:
+        """A stored path as a file name: joined to the root when relative."""
+        return stored if os.path.isabs(stored) else self.dir + stored.replace("/", os.sep)
+
+
+def _real(root: Path) -> str:
+    try:
+        return os.path.realpath(root)
+    except OSError:
+        return os.path.abspath(root)
+
+
 def files(dp: DataPaths, trace: str, world: str) -> list[str]:
-    """The files whose state process_trace decides from, in a fixed order."""
+    """The files whose state process_trace decides from, in a fixed order (``world``: as
+    Row.world stores it)."""
     root = str(dp.root)
     out = [f"{root}/manifests/{s}/{trace}.json" for s in STAGES]
     out += [f"{root}/{t}/trace={trace}/{PART}" for t in TABLES]
     if world:
-        out.append(world)
+        out.append(Root(dp).full(world))
     return out
 
 
-_PACK = struct.Struct("<3q").pack
+_PACK = struct.Struct("<2q").pack
 _MISSING_PACKED = _PACK(*_MISSING)
-_FAULT_PACKED = _PACK(-2, -2, -2)
+_FAULT_PACKED = _PACK(-2, -2)
 
 
 def _stat(path: str) -> bytes:
@@ -81,12 +117,12 @@ def _stat(path: str) -> bytes:
         return _MISSING_PACKED
     except OSError:
         return _FAULT_PACKED
-    return _PACK(st.st_size, st.st_mtime_ns, st.st_ino)
+    return _PACK(st.st_size, st.st_mtime_ns)
 
 
 def stats(paths: Sequence[str]) -> bytes:
-    """(size, mtime_ns, inode) of each path, packed; (-1, -1, -1) for a missing one. Another
-    fault (a folder in the way, no permission) gives (-2, ...): never equal to what was seen."""
+    """(size, mtime_ns) of each path, packed; (-1, -1) for a missing one. Another fault (a
+    folder in the way, no permission) gives (-2, -2): never equal to what was seen."""
     return b"".join(map(_stat, paths))
 
 
@@ -94,7 +130,7 @@ FRESH, CHECK, REDO = "fresh", "check", "redo"
 
 
 def verdict(dp: DataPaths, row: Row | None, raw: str, raw_key: str, settings: str) -> str:
-    """FRESH: the trace's files are as the row saw them (process_trace would do nothing).
+    """``raw``: the input's absolute path. FRESH: the trace's files are as the row saw them (process_trace would do nothing).
     REDO: one of its manifests or partitions is there, as it was, but with another size or
     mtime: written by something other than its stages, so they all run again (process_trace
     alone checks only that they are there). CHECK: anything else; process_trace decides."""
@@ -107,6 +143,7 @@ class Checker:
 
     def __init__(self, dp: DataPaths) -> None:
         root = str(dp.root)
+        self.root = Root(dp)
         # (before, after) the trace id: no str.format, a root may hold braces
         self._names = [(f"{root}/manifests/{s}/", ".json") for s in STAGES]
         self._names += [(f"{root}/{t}/trace=", f"/{PART}") for t in TABLES]
@@ -119,20 +156,20 @@ class Checker:
             return own
         w = self._worlds.get(world)
         if w is None:
-            w = self._worlds[world] = _stat(world)
+            w = self._worlds[world] = _stat(self.root.full(world))
         return own + w
 
     def verdict(self, row: Row | None, raw: str, raw_key: str, settings: str) -> str:
         """verdict(dp, row, raw, raw_key, settings)."""
-        if row is None or row.raw != raw:
+        if row is None or row.raw != self.root.relative(raw):
             return CHECK
         now = self.stats(row.trace, row.world)
         if row.stats == now:
             return FRESH if row.settings == settings and row.raw_key == raw_key else CHECK
-        n = 3 * (len(STAGES) + len(TABLES))  # the trace's own files, before the world's
+        n = 2 * (len(STAGES) + len(TABLES))  # the trace's own files, before the world's
         was = struct.unpack(f"<{n}q", row.stats[: 8 * n])
         got = struct.unpack(f"<{n}q", now[: 8 * n])
-        for i in range(0, n, 3):
+        for i in range(0, n, 2):
             if min(was[i], got[i]) >= 0 and was[i : i + 2] != got[i : i + 2]:
                 return REDO
         return CHECK

@@ -320,10 +320,10 @@ def index_row(
         return None
     if first.usable and world in ("", "missing"):
         return None
-    path = str(dp.worlds / f"{world}.yaml") if first.usable and world != "-" else ""
+    path = index.world_file(world) if first.usable and world != "-" else ""
     return index.Row(
         trace,
-        os.path.abspath(file),
+        index.Root(dp).relative(os.path.abspath(file)),
         raw_key,
         settings_keys(settings),
         path,

@@ -46,19 +46,23 @@ def indexed(small_dataset: DataPaths, tmp_path: Path) -> DataPaths:
     """A copy of the processed small dataset, run once there: every trace in the index."""
     dp = DataPaths(tmp_path / "d")
     shutil.copytree(small_dataset.root, dp.root)
-    assert _run(dp) == {}  # copied: nothing reruns, but every trace is checked the slow way
+    assert _run(dp) == {}  # copied with its times: up to date
     assert sorted(index.read(dp)) == [f.stem for f in _files(dp)]
     assert _stale(dp) == []
     return dp
 
 
-def test_a_copied_data_root_is_checked_the_slow_way_once(
+def test_a_data_root_copied_with_its_times_is_up_to_date(
     small_dataset: DataPaths, tmp_path: Path
 ) -> None:
     dp = DataPaths(tmp_path / "d")
-    shutil.copytree(small_dataset.root, dp.root)
-    # the copy's files are other files (inodes) under other paths: nothing is taken on trust
-    assert _stale(dp) == [f.stem for f in _files(dp)]
+    shutil.copytree(small_dataset.root, dp.root)  # copy2: sizes and mtimes kept
+    # the index names files relative to the root, and by size and mtime alone
+    assert _stale(dp) == []
+    assert index.read(dp) == index.read(small_dataset)
+    redated = DataPaths(tmp_path / "e")
+    shutil.copytree(small_dataset.root, redated.root, copy_function=shutil.copyfile)
+    assert _stale(redated) == [f.stem for f in _files(redated)]  # other times: checked
 
 
 def test_what_the_index_calls_up_to_date_process_trace_leaves_alone(indexed: DataPaths) -> None:
