@@ -158,9 +158,7 @@ def test_a_raw_file_outside_the_root_keeps_its_absolute_path(
     assert index.read(copy) == index.read(dp)
 
 
-def test_data_roots_by_path_or_file_url(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_data_roots_by_path_or_file_url(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert data_root("data/x") == Path("data/x")
     assert data_root(f"file://{tmp_path}/a%20b") == tmp_path / "a b"
     assert data_root(f"FILE://localhost{tmp_path}") == tmp_path
@@ -170,7 +168,7 @@ def test_data_roots_by_path_or_file_url(
         ("file://host/x", "a file:// URL of another host (host)"),
         ("file:///x?y=1", "nothing after it"),
     ):
-        with pytest.raises(UsageError, match=r"\(|:") as got:
+        with pytest.raises(UsageError) as got:
             data_root(url)
         assert str(got.value).startswith(f"{url}: ") and says in str(got.value)
         assert main(["--data", url, "sql", "select 1"]) == 2
