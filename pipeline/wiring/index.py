@@ -8,8 +8,8 @@ path and key, the three stages' settings keys, the stored world its later stages
 and that world. Paths are relative to the data root (POSIX separators; a raw file outside it
 stays absolute), and no inode is kept: a root copied with its times (``cp -a``) or moved is up
 to date where it lands, and its index the same bytes. A trace is up to date when all of these
-are what the row says; anything else (a changed raw file or setting, a removed or altered partition, manifest
-or world, no row) sends it through process_trace, which decides as before; a manifest or
+are what the row says; anything else (a changed raw file or setting, a removed or altered
+partition, manifest or world, no row) sends it through process_trace, which decides as before; a manifest or
 partition rewritten by anything but its stages makes them all run again. Traces that are no
 fixed point get no row: a rejection for a vanished input (no key), a run that raised, a trace
 whose world is missing or altered (it is retried every run, as without the index).
@@ -31,7 +31,7 @@ from pipeline.core.atomic import write_atomic
 from pipeline.core.paths import DataPaths
 from pipeline.core.tables import PART
 
-FORMAT = "3"  # 2: absolute paths and inodes, read as no index (checked the slow way)
+FORMAT = "3"
 # the partitions process_trace decides from (shells._OUTPUTS: it reruns a stage whose are gone)
 TABLES = ("traces", "steps", "beliefs", "viterbi", "events")
 STAGES = ("ingest", "viterbi", "traversals")
@@ -71,7 +71,10 @@ class Root:
 
     def __init__(self, dp: DataPaths) -> None:
         self.dir = os.path.join(str(dp.root), "")
-        prefixes = {os.path.join(os.path.abspath(dp.root), ""), os.path.join(_real(dp.root), "")}
+        # a path as listed (abspath) or resolved: both name files inside the root
+        prefixes = {
+            os.path.join(p, "") for p in (os.path.abspath(dp.root), os.path.realpath(dp.root))
+        }
         self._prefixes = sorted(prefixes, key=len, reverse=True)
 
     def relative(self, path: str) -> str:
@@ -85,13 +88,6 @@ class Root:
     def full(self, stored: str) -> str:
         """A stored path as a file name: joined to the root when relative."""
         return stored if os.path.isabs(stored) else self.dir + stored.replace("/", os.sep)
-
-
-def _real(root: Path) -> str:
-    try:
-        return os.path.realpath(root)
-    except OSError:
-        return os.path.abspath(root)
 
 
 def files(dp: DataPaths, trace: str, world: str) -> list[str]:
