@@ -54,7 +54,7 @@ def changed_by(path: Path) -> set[str]:
         ("formats/catalog", {"ingest", "viterbi", "traversals"}),
         ("core/tables", {"ingest", "viterbi", "traversals"}),
         ("model/planner", set()),
-        ("studies/learning", set()),
+        ("studies/learning/study", set()),
         ("stages/train", set()),
         ("interfaces/report/build", set()),
     ],

@@ -16,7 +16,7 @@ from typing import Any
 
 from markupsafe import Markup
 
-from pipeline.interfaces.report.pages import join, macro
+from pipeline.interfaces.report.render import join, macro
 
 # ------------------------------------------------------------------------------ cost classes
 # The paper's classes relative to the default weight 1.0 (figures 14, 15, 17).

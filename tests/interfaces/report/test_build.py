@@ -23,7 +23,8 @@ from pipeline.formats.catalog import dataset_world
 from pipeline.grid.maps import procedural_map
 from pipeline.grid.protocol import run_protocol
 from pipeline.grid.results import build_report as grid_json
-from pipeline.interfaces.report.build import default_situations, grid_page
+from pipeline.interfaces.report.context import default_situations
+from pipeline.interfaces.report.pages.grid import grid_page
 from pipeline.interfaces.report.viewer import CLOUD_STEPS
 from pipeline.model.world import load_world, parse_world
 from tests.interfaces.report.conftest import build
@@ -125,7 +126,7 @@ def test_report_does_not_depend_on_the_machine_time_zone(
         "from pipeline.interfaces.report.build import build_report; "
         "build_report(DataPaths(Path(sys.argv[1])), Path(sys.argv[2]), recovery=Path(sys.argv[3]), "
         "learning=Path(sys.argv[4]), grid=Path(sys.argv[5])); "
-        "from pipeline.interfaces.report.build import dataset_speed_and_day, report_connection; "
+        "from pipeline.interfaces.report.context import dataset_speed_and_day, report_connection; "
         "from pipeline.formats.catalog import dataset_world; "
         "dp = DataPaths(Path(sys.argv[1])); "
         "print(dataset_speed_and_day(report_connection(dp), dataset_world(dp).timezone)[1])"
