@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pipeline.interfaces.report import svg
+from pipeline.interfaces.report import svg_map
 from pipeline.interfaces.report.context import Context
 from pipeline.model.world import World
 
@@ -18,9 +18,9 @@ def map_labels(world: World) -> list[str]:
 
 def map_arcs(
     ctx: Context, weights: dict[int, float | None], tree_arcs: set[int]
-) -> list[svg.MapArc]:
+) -> list[svg_map.MapArc]:
     return [
-        svg.MapArc(
+        svg_map.MapArc(
             a.id,
             a.u,
             a.v,

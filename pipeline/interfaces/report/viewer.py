@@ -24,7 +24,7 @@ from mcap.exceptions import McapError
 from pipeline.core.paths import DataPaths
 from pipeline.formats.catalog import scan
 from pipeline.formats.foxglove import read_viz
-from pipeline.interfaces.report import svg
+from pipeline.interfaces.report import svg_map
 
 VIEWER_TRACES = 8
 CLOUD_STEPS = 4
@@ -40,7 +40,7 @@ class TraceView:
     file: str
     start_ns: int
     steps: int
-    segments: tuple[svg.Segment, ...]
+    segments: tuple[svg_map.Segment, ...]
     nodes: tuple[tuple[float, float, str], ...]
     true_path: tuple[tuple[float, float], ...]
     believed_path: tuple[tuple[float, float], ...]
@@ -77,7 +77,7 @@ def trace_view(path: Path, trace: str, shown: str) -> TraceView | None:
             beliefs.append((m.log_time_ns, m.msg))
     if scene is None:
         return None
-    segments: list[svg.Segment] = []
+    segments: list[svg_map.Segment] = []
     nodes: list[tuple[float, float, str]] = []
     for ent in scene["entities"]:
         meta = {kv["key"]: kv["value"] for kv in ent["metadata"]}
@@ -87,7 +87,7 @@ def trace_view(path: Path, trace: str, shown: str) -> TraceView | None:
                 f"{ent['id']} ({meta.get('from', '')}-{meta.get('to', '')}) {meta.get('type', '')}"
             )
             for (x1, y1), (x2, y2) in itertools.pairwise(pts):
-                segments.append(svg.Segment(x1, y1, x2, y2, _hex(line["color"]), 3.0, tip))
+                segments.append(svg_map.Segment(x1, y1, x2, y2, _hex(line["color"]), 3.0, tip))
         names = [t["text"] for t in ent["texts"]]
         for i, sph in enumerate(ent["spheres"]):
             x, y = _xy(sph["pose"]["position"])

@@ -7,7 +7,7 @@ from typing import Any
 import polars as pl
 from markupsafe import Markup
 
-from pipeline.interfaces.report import svg
+from pipeline.interfaces.report import svg, svg_tree
 from pipeline.interfaces.report.context import Context, run
 from pipeline.interfaces.report.render import figure, heading, page, para, row, table
 
@@ -80,7 +80,7 @@ def arc_page(ctx: Context, arc: int, doc: dict[str, Any]) -> str:
         "Splits go left (yes) when the condition holds; w = sample-weighted mean "
         "weight, n = events."
     )
-    body += figure(svg.tree_svg(doc, f"Pruned tree of arc {arc}"))
+    body += figure(svg_tree.tree_svg(doc, f"Pruned tree of arc {arc}"))
     if ctx.lookup is not None:
         leaves = ctx.lookup.table.filter(pl.col("arc") == arc).select(
             "leaf", "weight", "events", "sample_weight", "rule"

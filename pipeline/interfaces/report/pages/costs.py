@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pipeline.interfaces.report import svg
+from pipeline.interfaces.report import svg_map
 from pipeline.interfaces.report.context import Context, arc_weights, situation_label, tree_arc_ids
 from pipeline.interfaces.report.maps import map_arcs, map_labels, node_xy
 from pipeline.interfaces.report.render import figure, heading, missing, page, para, row, table
@@ -19,7 +19,7 @@ def costs_page(ctx: Context) -> str:
         expensive = sum(w is not None and w >= 1.25 for w in weights.values())
         figs.append(
             figure(
-                svg.map_svg(
+                svg_map.map_svg(
                     node_xy(ctx.world),
                     map_arcs(ctx, weights, trees),
                     situation_label(when),

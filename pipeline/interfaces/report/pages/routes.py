@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from pipeline.interfaces.report import svg
+from pipeline.interfaces.report import svg_map
 from pipeline.interfaces.report.context import Context, arc_weights, situation_label, tree_arc_ids
 from pipeline.interfaces.report.maps import map_arcs, node_xy
 from pipeline.interfaces.report.render import figure, heading, missing, page, para, row, table
@@ -64,18 +64,18 @@ def routes_page(ctx: Context) -> str:
             body += para(str(exc))
             continue
         default_map = map_arcs(ctx, dict.fromkeys(ctx.world.arcs, 1.0), trees)
-        a = svg.map_svg(
+        a = svg_map.map_svg(
             node_xy(ctx.world),
             default_map,
             f"(a) default route {start} to {goal}",
-            routes=[svg.Route("default route", tuple(pd.arcs), "#1f5fd6")],
+            routes=[svg_map.Route("default route", tuple(pd.arcs), "#1f5fd6")],
             label_nodes=[start, goal],
         )
-        b = svg.map_svg(
+        b = svg_map.map_svg(
             node_xy(ctx.world),
             map_arcs(ctx, weights, trees),
             f"(b) learned route {start} to {goal}",
-            routes=[svg.Route("learned route", tuple(pln.arcs), "#15a34a")],
+            routes=[svg_map.Route("learned route", tuple(pln.arcs), "#15a34a")],
             label_nodes=[start, goal],
         )
         learned = Planner(ctx.world, ctx.lookup, ctx.speed_cm_s)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pipeline.interfaces.report import svg
+from pipeline.interfaces.report import svg_map
 from pipeline.interfaces.report.render import bullets, figure, join, link, page, para, table
 from pipeline.interfaces.report.viewer import CLOUD_COLOURS, VIEWER_TRACES, TraceView
 from pipeline.model.clock import local_iso
@@ -15,14 +15,14 @@ def page_name(trace: str) -> str:
 def trace_page(view: TraceView, tz: str) -> str:
     """One trace on its map, with its belief at a few steps."""
     clouds = [
-        svg.Cloud(
+        svg_map.Cloud(
             f"belief at step {k} ({local_iso(t_ns, tz)[11:19]})",
             CLOUD_COLOURS[i % len(CLOUD_COLOURS)],
             poses,
         )
         for i, (k, t_ns, poses) in enumerate(view.clouds)
     ]
-    fig = svg.trace_svg(
+    fig = svg_map.trace_svg(
         view.segments,
         view.nodes,
         f"trace {view.trace}",
