@@ -98,7 +98,7 @@ def _write_pages(
         if i % 20 == 0:
             print(f"report: arc pages {i}/{len(trees)}", file=sys.stderr, flush=True)
         docs[f"arc-{arc}.html"] = arc_page(ctx, arc, doc)
-    views = viewer.viewer_traces(ctx.dp)
+    views = viewer.viewer_traces(ctx.dp, ctx.world)
     docs["traces.html"] = traces_page(views)
     for v in views:
         docs[page_name(v.trace)] = trace_page(v, ctx.world.timezone)

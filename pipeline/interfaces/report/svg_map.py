@@ -139,6 +139,7 @@ def _route_points(
 
 
 BELIEVED = "#e377c2"  # the believed path: a colour no map line uses
+RECOVERED = "#d62728"  # recovered traversals: drawn translucent under the paths
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,17 @@ class Segment:
     y2: float
     colour: str
     width: float
+    title: str
+
+
+@dataclass(frozen=True)
+class Traversal:
+    """A recovered traversal drawn over a trace's map: its arc's ends (metres) and hover text."""
+
+    x1: float
+    y1: float
+    x2: float
+    y2: float
     title: str
 
 
@@ -171,17 +183,23 @@ def trace_svg(
     true_path: Sequence[tuple[float, float]] = (),
     believed_path: Sequence[tuple[float, float]] = (),
     clouds: Sequence[Cloud] = (),
+    recovered: Sequence[Traversal] = (),
     width: float = 760,
 ) -> Markup:
     """A trace on its map, metres with y up: map lines, the true path (solid), the believed
-    path (dashed), belief clouds (a dot per pose with a heading tick, the most likely larger)."""
+    path (dashed), belief clouds (a dot per pose with a heading tick, the most likely larger) and
+    the ``recovered`` traversals as wide translucent strokes along their arcs (darker where two
+    overlap)."""
     xs = [p for s in segments for p in (s.x1, s.x2)] + [n[0] for n in nodes] or [0.0]
     ys = [p for s in segments for p in (s.y1, s.y2)] + [n[1] for n in nodes] or [0.0]
     span_x, span_y = max(max(xs) - min(xs), 1.0), max(max(ys) - min(ys), 1.0)
     pad = 18.0
     scale = (width - 2 * pad) / span_x
     map_h = span_y * scale
-    entries = [("true path", "#222"), ("believed path", BELIEVED)]
+    entries = [("true path", "#222")] if true_path else []
+    entries.append(("believed path", BELIEVED))
+    if recovered:
+        entries.append(("recovered traversals", RECOVERED))
     entries += [(c.name, c.colour) for c in clouds]
     height = 24 + map_h + 2 * pad + 15.0 * len(entries) + 10
 
@@ -200,6 +218,16 @@ def trace_svg(
                 f'y2="{num(sy(s.y2))}" stroke="{s.colour}" stroke-width="{num(s.width)}" '
                 'stroke-linecap="round"',
                 s.title,
+            )
+        )
+    for tr in recovered:
+        out.append(
+            shape(
+                "line",
+                f'x1="{num(sx(tr.x1))}" y1="{num(sy(tr.y1))}" x2="{num(sx(tr.x2))}" '
+                f'y2="{num(sy(tr.y2))}" stroke="{RECOVERED}" stroke-width="9" '
+                'stroke-opacity="0.3" stroke-linecap="round"',
+                tr.title,
             )
         )
     for x, y, name in nodes:

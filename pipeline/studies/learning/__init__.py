@@ -22,6 +22,7 @@ from pipeline.studies.learning.report import (
     LoopPoint,
     PlannerRow,
     PlanningBenefit,
+    Saved,
     Share,
     parse_report,
 )
@@ -37,6 +38,7 @@ __all__ = [
     "LoopPoint",
     "PlannerRow",
     "PlanningBenefit",
+    "Saved",
     "Share",
     "corridor_day",
     "first_weekday",

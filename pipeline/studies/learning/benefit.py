@@ -37,16 +37,19 @@ from pipeline.studies.loop import mode_rounds
 
 def measure(
     study: Study, planners: dict[str, Planner]
-) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], Controls]:
-    """(simulated times, expected times under the true model, the simulated runs' controls) of
-    every planner's routes (simulated runs shared through ``study.runs``; each planner plans a
-    task once, for its runs and for the true model)."""
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], Controls, dict[str, tuple[int, int]]]:
+    """(simulated times, expected times under the true model, the simulated runs' controls,
+    rerouted) of every planner's routes (simulated runs shared through ``study.runs``; each
+    planner plans a task once, for its runs and for the true model). ``rerouted``: per planner,
+    how many simulated and true-model tasks it routes otherwise than the ``default`` planner
+    (empty without one)."""
     sim_t, model_t = study.sim_tasks, study.model_tasks
-    routes, model = {}, {}
+    routes, model, model_routes = {}, {}, {}
     planned = every_planned_route(planners, sim_t + model_t, study.jobs)
     for k in planners:
         got = dict(zip(_keys(sim_t + model_t), planned[k], strict=True))
         routes[k] = [got[key] for key in _keys(sim_t)]
+        model_routes[k] = [got[key] for key in _keys(model_t)]
         model[k] = np.array(
             [
                 study.oracle.route_cost(list(got[key]), t.when, t.goal)
@@ -54,7 +57,17 @@ def measure(
             ]
         )
     sim = route_travel_times(study.world, sim_t, routes, study.jobs, study.runs)
-    return sim, model, route_controls(study.oracle, sim_t, routes)
+    rerouted: dict[str, tuple[int, int]] = {}
+    if "default" in planners:
+        first_runs = range(0, len(sim_t), study.repeats)  # a task's runs share its route
+        rerouted = {
+            k: (
+                sum(routes[k][i] != routes["default"][i] for i in first_runs),
+                sum(a != b for a, b in zip(model_routes[k], model_routes["default"], strict=True)),
+            )
+            for k in planners
+        }
+    return sim, model, route_controls(study.oracle, sim_t, routes), rerouted
 
 
 def _keys(tasks: list[Task]) -> list[tuple[str, str, datetime]]:
@@ -72,7 +85,7 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
         **lookup_planners(w, study.lookup, trees),
         "oracle": study.oracle,
     }
-    sim, model, ctl = measure(study, planners)
+    sim, model, ctl, rerouted = measure(study, planners)
     obstructed = np.array(
         [any(v > 1.0 for v in schedule_weights(w, t.when).values()) for t in study.sim_tasks]
     )
@@ -94,6 +107,7 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
             "runs_per_task": r,
             "oracle_gain": gain_ci(sim["default"], sim["oracle"], r, seed),
             "rows": benefit_rows(sim, r, seed),
+            "rerouted": {k: s for k, (s, _) in rerouted.items()},
         },
         "simulation_adjusted": {
             "measure": "simulation_adjusted",
@@ -101,6 +115,7 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
             "runs_per_task": r,
             "oracle_gain": adjusted_gain,
             "rows": adjusted,
+            "rerouted": {k: s for k, (s, _) in rerouted.items()},
         },
         "adjustment": adjustment,
         "true_model": {
@@ -109,6 +124,7 @@ def planning_benefit(study: Study, trees: dict[int, FittedTree]) -> PlanningBene
             "runs_per_task": 1,
             "oracle_gain": gain_ci(model["default"], model["oracle"], 1, seed),
             "rows": benefit_rows(model, 1, seed),
+            "rerouted": {k: m for k, (_, m) in rerouted.items()},
         },
         "by_situation": by_situation,
         "situation_dependent_share": share_ci(
@@ -123,7 +139,7 @@ def learning_curve(study: Study, curve: tuple[int, ...], sim_tasks: int) -> list
     study = replace(study, sim_tasks=study.sim_tasks[: sim_tasks * study.repeats])
     traces = sorted(study.events["trace"].unique().to_list())
     default = Planner(study.world, None)
-    base_sim, base_model, base_ctl = measure(study, {"default": default, "oracle": study.oracle})
+    base_sim, base_model, base_ctl, _ = measure(study, {"default": default, "oracle": study.oracle})
     points: list[CurvePoint] = []
     for n in [c for c in curve if c < len(traces)] + [len(traces)]:
         print(f"learning curve: {n} traces...", file=sys.stderr, flush=True)
@@ -135,7 +151,7 @@ def learning_curve(study: Study, curve: tuple[int, ...], sim_tasks: int) -> list
             **lookup_planners(study.world, got.lookup(), got.trees),
         }
         del planners["explore"]
-        sim, model, ctl = measure(study, planners)
+        sim, model, ctl, _ = measure(study, planners)
         sim.update(base_sim)
         model.update(base_model)
         ctl.update(base_ctl)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, TypedDict, cast
+from typing import Any, NotRequired, TypedDict, cast
 
 from pipeline.core.errors import SitcostError
 
@@ -32,10 +32,19 @@ class Gain(TypedDict):
 NEGLIGIBLE_GAIN = 1e-3
 
 
+class Saved(TypedDict):
+    """Mean seconds saved per task against default costs (negative: slower) and its 95%
+    bootstrap interval over tasks."""
+
+    seconds: float
+    ci95: list[float]
+
+
 class PlannerRow(TypedDict):
     planner: str
     mean_travel_s: float
     share: Share
+    saved: NotRequired[Saved]  # (reports written before it have none)
 
 
 class BenefitTable(TypedDict):
@@ -46,6 +55,7 @@ class BenefitTable(TypedDict):
     runs_per_task: int
     oracle_gain: Gain
     rows: list[PlannerRow]
+    rerouted: NotRequired[dict[str, int]]  # per planner, tasks routed otherwise than default
 
 
 class SituationRow(TypedDict):

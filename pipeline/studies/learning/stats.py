@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.studies.learning.report import NEGLIGIBLE_GAIN, Adjustment, Gain, PlannerRow, Share
+from pipeline.studies.learning.report import (
+    NEGLIGIBLE_GAIN,
+    Adjustment,
+    Gain,
+    PlannerRow,
+    Saved,
+    Share,
+)
 
 
 def captured(default: np.ndarray, learned: np.ndarray, oracle: np.ndarray) -> float | None:
@@ -72,13 +79,27 @@ def _gain(seconds: float, resampled: np.ndarray, trip: float) -> Gain:
     }
 
 
+def saved_ci(default: np.ndarray, x: np.ndarray, repeats: int, seed: int) -> Saved:
+    """Mean seconds per task that ``x`` saves against ``default`` (runs of a task together),
+    with a 95% interval from the task resamples of share_ci."""
+    d, v = (a.reshape(-1, repeats).mean(axis=1) for a in (default, x))
+    idx = np.random.default_rng(seed).integers(d.size, size=(_BOOTSTRAP, d.size))
+    return _saved(float(d.mean() - v.mean()), d[idx].mean(axis=1) - v[idx].mean(axis=1))
+
+
+def _saved(seconds: float, resampled: np.ndarray) -> Saved:
+    lo, hi = np.percentile(resampled, [2.5, 97.5])
+    return {"seconds": round(seconds, 3), "ci95": [round(float(lo), 3), round(float(hi), 3)]}
+
+
 def benefit_rows(times: dict[str, np.ndarray], repeats: int, seed: int) -> list[PlannerRow]:
-    """Every planner's mean time and share, in ORDER."""
+    """Every planner's mean time, share and seconds saved against default costs, in ORDER."""
     return [
         {
             "planner": k,
             "mean_travel_s": round(float(times[k].mean()), 2),
             "share": share_ci(times["default"], times[k], times["oracle"], repeats, seed),
+            "saved": saved_ci(times["default"], times[k], repeats, seed),
         }
         for k in ORDER
         if k in times
@@ -100,7 +121,7 @@ def adjusted_rows(
     repeats: int,
     seed: int,
 ) -> tuple[list[PlannerRow], Adjustment, Gain]:
-    """Every planner's regression-adjusted mean time and share (_ESTIMATOR), in ORDER, and the
+    """Every planner's regression-adjusted mean time, share and seconds saved (_ESTIMATOR), in ORDER, and the
     oracle's adjusted gain, with the task resamples of share_ci (so the plain and adjusted
     intervals compare)."""
     names = [k for k in ORDER if k in times and k in controls]
@@ -145,7 +166,14 @@ def adjusted_rows(
                 "share": round(float(m[base] - m[col[k]]) / gain, 4),
                 "ci95": [round(float(lo), 4), round(float(hi), 4)],
             }
-        rows.append({"planner": k, "mean_travel_s": round(float(m[col[k]]), 2), "share": share})
+        rows.append(
+            {
+                "planner": k,
+                "mean_travel_s": round(float(m[col[k]]), 2),
+                "share": share,
+                "saved": _saved(float(m[base] - m[col[k]]), boot[base] - boot[col[k]]),
+            }
+        )
     adjustment: Adjustment = {
         "estimator": _ESTIMATOR,
         "beta": round(float(beta[0]), 4),

@@ -23,6 +23,7 @@ from pipeline.formats.catalog import dataset_world
 from pipeline.grid.maps import procedural_map
 from pipeline.grid.protocol import run_protocol
 from pipeline.grid.results import build_report as grid_json
+from pipeline.interfaces.report import svg_map
 from pipeline.interfaces.report.context import default_situations
 from pipeline.interfaces.report.pages.grid import grid_page
 from pipeline.interfaces.report.viewer import CLOUD_STEPS
@@ -106,13 +107,16 @@ def test_trace_viewer_pages_draw_the_well_known_messages(
             for _, _, m in make_reader(f).iter_messages(topics=["/viz/truth_pose"])
         ]
     page = (report_dir / f"trace-{traces[0]}.html").read_text()
-    assert page.count("<svg") == 1 and "America/New_York" in page
+    assert page.count("<svg") == 3 and "America/New_York" in page  # map, timeline, distance
     assert len(re.findall(r"<text [^>]*>belief at step ", page)) == CLOUD_STEPS  # the legend
     true_path = re.search(r'<polyline points="([^"]+)" fill="none" stroke="#222"', page)
     assert true_path is not None
     assert len(true_path.group(1).split()) == len(truth)  # one vertex per step of the truth
     lobby = re.findall(r'<line [^>]*stroke="(#[0-9a-f]{6})"[^>]*><title>arc-12 ', page)
     assert lobby == ["#9467bd"]  # a lobby arc in its SceneUpdate colour (no lookup: by type)
+    events = tables.read_partition("events", trained_small.events, traces[0])
+    drawn = re.findall(rf'<line [^>]*stroke="{svg_map.RECOVERED}" stroke-width="9"', page)
+    assert len(drawn) == events.filter(pl.col("kind") == "traversal").height > 0
 
 
 def test_report_does_not_depend_on_the_machine_time_zone(

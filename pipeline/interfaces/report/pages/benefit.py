@@ -17,6 +17,7 @@ from pipeline.studies.learning.report import (
     CurvePoint,
     Gain,
     LoopPoint,
+    PlannerRow,
     PlanningBenefit,
     Share,
     parse_report,
@@ -130,20 +131,23 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
             "trip, so on this dataset knowing the situation does not change the best routes "
             "measurably, and every share there is a ratio of noise."
         )
-    out += figure(
-        svg.bar_chart(
-            names,
-            [float(r["mean_travel_s"]) for r in sim["rows"]],
-            "Mean simulated travel time per task",
-            "seconds",
-            width=760,
-        )
-    )
+    out += _saved_parts(pb)
     by_model = {r["planner"]: r for r in model["rows"]}
     by_adj = {r["planner"]: r for r in pb["simulation_adjusted"]["rows"]}
+    moved_sim, moved_model = sim.get("rerouted", {}), model.get("rerouted", {})
+
+    def share(table_rows: dict[str, PlannerRow], moved: dict[str, int], k: str) -> str:
+        if k not in table_rows:
+            return ""
+        if k != "default" and moved.get(k) == 0:
+            return "same routes as default"
+        return _share_text(table_rows[k]["share"])
+
+    by_sim = {r["planner"]: r for r in sim["rows"]}
     out += table(
         [
             "planner",
+            "tasks rerouted (sim / true model)",
             "mean s (sim)",
             "share (sim)",
             "share (sim, adjusted)",
@@ -152,14 +156,15 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
         ],
         [
             [
-                r["planner"],
-                r["mean_travel_s"],
-                _share_text(r["share"]),
-                _share_text(by_adj[r["planner"]]["share"]) if r["planner"] in by_adj else "",
-                by_model[r["planner"]]["mean_travel_s"] if r["planner"] in by_model else None,
-                _share_text(by_model[r["planner"]]["share"]) if r["planner"] in by_model else "",
+                k,
+                _moved_text(moved_sim.get(k), moved_model.get(k)),
+                by_sim[k]["mean_travel_s"],
+                share(by_sim, moved_sim, k),
+                share(by_adj, moved_sim, k),
+                by_model[k]["mean_travel_s"] if k in by_model else None,
+                share(by_model, moved_model, k),
             ]
-            for r in sim["rows"]
+            for k in names
         ],
     )
     out += para(
@@ -178,6 +183,76 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
             [r["situation"], r["runs"], *[r["mean_travel_s"].get(k) for k in names]]
             for r in pb["by_situation"]
         ],
+    )
+    return out
+
+
+SAVED_MEASURES = (
+    ("simulation", "simulated", "#9aa7b4"),
+    ("simulation_adjusted", "simulated, adjusted", "#1f5fd6"),
+    ("true_model", "under the true model", "#15a34a"),
+)  # (table, legend, colour) of the seconds-saved figure
+
+
+def _moved_text(sim: int | None, model: int | None) -> str | None:
+    if sim is None and model is None:
+        return None
+    return f"{'?' if sim is None else sim} / {'?' if model is None else model}"
+
+
+def _saved_of(row: PlannerRow, default: PlannerRow) -> svg.Estimate:
+    """A row's seconds saved against default costs (reports without intervals: the point)."""
+    saved = row.get("saved")
+    if saved is None:
+        return svg.Estimate(float(default["mean_travel_s"]) - float(row["mean_travel_s"]))
+    lo, hi = saved["ci95"]
+    return svg.Estimate(float(saved["seconds"]), float(lo), float(hi))
+
+
+def _saved_parts(pb: PlanningBenefit) -> Markup:
+    """Seconds saved per task against default costs, every planner with its intervals; where
+    the learned lookup never routes otherwise than default costs, that said in words."""
+    tables = {key: pb[key] for key, _, _ in SAVED_MEASURES}  # type: ignore[literal-required]
+    names = [r["planner"] for r in pb["simulation"]["rows"] if r["planner"] != "default"]
+    series = []
+    for key, legend, colour in SAVED_MEASURES:
+        rows = {r["planner"]: r for r in tables[key]["rows"]}
+        if "default" not in rows:
+            continue
+        series.append(
+            svg.EstimateSeries(
+                legend,
+                colour,
+                tuple(_saved_of(rows[k], rows["default"]) if k in rows else None for k in names),
+            )
+        )
+    out = Markup("")
+    moved = [pb["simulation"].get("rerouted"), pb["true_model"].get("rerouted")]
+    if all(m is not None and m.get("learned") == 0 for m in moved):
+        out += para(
+            f"The learned lookup plans the same route as default costs on every task "
+            f"({pb['simulation']['tasks']} simulated, {pb['true_model']['tasks']} under the true "
+            "model): on this dataset learning changes no route, so it saves no time and there is "
+            "no share of an improvement to give. Its times below differ from default costs' only "
+            "by run noise."
+        )
+    intervals = all("saved" in r for s in tables.values() for r in s["rows"])
+    caption = (
+        "Mean seconds saved per task against default costs (right of 0: faster), with 95% "
+        "bootstrap intervals over tasks; simulated runs plain and regression-adjusted, and the "
+        "routes priced under the true model."
+    )
+    if not intervals:
+        caption += " This learning.json has no intervals (rerun make learning): points only."
+    out += figure(
+        svg.interval_chart(
+            names,
+            series,
+            "Seconds saved per task against default costs",
+            "seconds saved per task",
+            unit=" s",
+        ),
+        caption,
     )
     return out
 
