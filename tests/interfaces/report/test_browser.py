@@ -66,11 +66,16 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
 
 
 def requested_urls(driver: object) -> list[str]:
-    """URLs of every request the page made since the last call (from the performance log)."""
+    """URLs of every request the page made since the last call (from the performance log).
+
+    Requests of the browser's own pages (a chrome:// document: the new-tab page that Chromium
+    may still be loading in the background) are not the report's and are left out."""
     urls = []
     for entry in driver.get_log("performance"):  # type: ignore[attr-defined]
         msg = json.loads(entry["message"])["message"]
         if msg.get("method") == "Network.requestWillBeSent":
+            if str(msg["params"].get("documentURL", "")).startswith("chrome://"):
+                continue
             urls.append(msg["params"]["request"]["url"])
     return urls
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.studies.learning.stats import adjusted_rows, gain_ci, share_ci
+from pipeline.studies.learning.stats import adjusted_rows, benefit_rows, gain_ci, saved_ci, share_ci
 
 
 def test_share_intervals_resample_tasks() -> None:
@@ -76,3 +76,26 @@ def test_the_adjusted_share_is_unbiased_and_narrower_on_a_known_answer() -> None
     w = np.array(widths)
     assert np.all(w[:, 0] < w[:, 1])
     assert np.mean(betas) == pytest.approx(2.0, abs=0.1)  # the slope the runs were made with
+
+
+def test_seconds_saved_have_an_interval_from_the_same_task_resamples() -> None:
+    rng = np.random.default_rng(2)
+    oracle = rng.normal(100, 10, 600)
+    default = oracle + 10 + rng.normal(0, 1, 600)
+    half = oracle + 5 + rng.normal(0, 1, 600)
+    got = saved_ci(default, half, repeats=2, seed=0)
+    lo, hi = got["ci95"]
+    assert got["seconds"] == pytest.approx(float(default.mean() - half.mean()), abs=1e-3)
+    assert lo < got["seconds"] < hi and lo < 5.0 < hi and hi - lo < 0.5
+    assert saved_ci(default, default, repeats=2, seed=0) == {"seconds": 0.0, "ci95": [0.0, 0.0]}
+    rows = benefit_rows({"default": default, "half": half, "oracle": oracle}, 2, 0)
+    assert [r["planner"] for r in rows] == ["default", "oracle"]  # ORDER's planners only
+    times = {"default": default, "learned": half, "oracle": oracle}
+    for r in benefit_rows(times, 2, 0):
+        assert r["saved"] == saved_ci(default, times[r["planner"]], 2, 0)
+    controls = {k: (v, v) for k, v in times.items()}  # no deviation: adjusted = plain
+    adjusted, _, _ = adjusted_rows(times, controls, 2, 0)
+    for r in adjusted:
+        assert r["saved"]["seconds"] == pytest.approx(
+            saved_ci(default, times[r["planner"]], 2, 0)["seconds"], abs=2e-3
+        )

@@ -36,5 +36,20 @@ def test_learning_report_on_real_traces(trained: DataPaths) -> None:
     default = next(r for r in b["true_model"]["rows"] if r["planner"] == "default")
     assert oracle["mean_travel_s"] <= default["mean_travel_s"]
     assert [p["traces"] for p in report["learning_curve"]] == [3, 6]
+    for key in ("simulation", "simulation_adjusted", "true_model"):
+        table = b[key]
+        rerouted = table["rerouted"]
+        assert rerouted["default"] == 0 and set(rerouted) == set(ORDER)
+        assert all(0 <= n <= table["tasks"] for n in rerouted.values())
+        rows = {r["planner"]: r for r in table["rows"]}
+        assert rows["default"]["saved"] == {"seconds": 0.0, "ci95": [0.0, 0.0]}
+        for r in rows.values():
+            lo, hi = r["saved"]["ci95"]
+            assert lo <= r["saved"]["seconds"] <= hi
+            if key != "simulation_adjusted":  # the plain mean difference, to the rounding
+                want = rows["default"]["mean_travel_s"] - r["mean_travel_s"]
+                assert r["saved"]["seconds"] == pytest.approx(want, abs=0.011)
+            if rerouted[r["planner"]] == 0:  # default's routes: default's times, run by run
+                assert r["saved"]["seconds"] == 0.0
     with pytest.raises(SitcostError, match="not a sitcost-learning"):
         parse_report({"planning_benefit": {}}, "old.json")
