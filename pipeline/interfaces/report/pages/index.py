@@ -40,9 +40,17 @@ def index_page(ctx: Context, worlds: pl.DataFrame, extra: dict[str, str]) -> str
             "Arcs",
             "one page per arc with a tree: tree, CV curve, events (figures 11, 12)",
         ),
-        ("benefit.html", "Planning benefit", "simulated travel times and the learning curve"),
+        (
+            "benefit.html",
+            "Planning benefit",
+            "seconds saved per task against default costs, and the learning curve",
+        ),
         ("grid.html", "Grid testbed", "A*, SA*, our planners and the study's rows, per K"),
-        ("traces.html", "Trace viewer", "a few traces on the map: true path and belief"),
+        (
+            "traces.html",
+            "Trace viewer",
+            "a few traces and bags on the map: belief, true path and the recovered traversals",
+        ),
     ]
     items = [join((link(h, t), ": ", d, extra.get(h, ""))) for h, t, d in pages_]
     body = (
