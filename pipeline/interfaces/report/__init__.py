@@ -1,9 +1,6 @@
 """The report stage: self-contained HTML pages with inline SVG figures (``sitcost report``).
 
-``build`` is the driver (:func:`~pipeline.interfaces.report.build.build_report`), ``context``
-what every page reads, ``pages`` one module per page, ``render`` the template environment and
-``svg`` the figures. ``register(sub)`` adds the ``report`` command to the project's CLI (the
-package imports no page at start-up: the command imports the driver when it runs).
+``register(sub)`` adds the ``report`` command to the project's CLI.
 """
 
 from __future__ import annotations
@@ -14,8 +11,6 @@ from pathlib import Path
 
 from pipeline.core import paths
 from pipeline.interfaces.args import when_arg
-
-__all__ = ["cmd_report", "register"]
 
 
 def cmd_report(args: argparse.Namespace) -> int:

@@ -349,7 +349,8 @@ def test_grid_page_shows_the_published_rows_and_the_checks(tmp_path: Path) -> No
     assert "Environment version 2" in html and "88.3%" in html and "37.1%" in html
     assert "study-A*" in html and "study-policy" in html  # the published rows, drawn and listed
     assert "published planner rows" in html and "learned policy" in html
-    assert "SA* row was not in the materials" in html  # the study's SA* row: none, and why
+    # both of the study's Table 1 planner rows, each beside the planner that reproduces it
+    assert "<td>astar</td><td>A*</td>" in html and "<td>sastar-study</td><td>SA*</td>" in html
     assert "the ablations on the test maps" in html and "obs-wait" in html
     assert "training maps" not in html.split("Parameter choice")[0]  # no episodes, no section
     assert "observant uses {&#39;doubt&#39;: 2.0}: the same" in html  # the search's best
