@@ -9,7 +9,7 @@ from typing import Any
 from markupsafe import Markup
 
 from pipeline.core.errors import SitcostError
-from pipeline.interfaces.report import svg
+from pipeline.interfaces.report import svg, svg_spans
 from pipeline.interfaces.report.context import json_notice, num_or_none
 from pipeline.interfaces.report.render import figure, heading, page, para, table
 from pipeline.studies.learning.report import (
@@ -200,13 +200,13 @@ def _moved_text(sim: int | None, model: int | None) -> str | None:
     return f"{'?' if sim is None else sim} / {'?' if model is None else model}"
 
 
-def _saved_of(row: PlannerRow, default: PlannerRow) -> svg.Estimate:
+def _saved_of(row: PlannerRow, default: PlannerRow) -> svg_spans.Estimate:
     """A row's seconds saved against default costs (reports without intervals: the point)."""
     saved = row.get("saved")
     if saved is None:
-        return svg.Estimate(float(default["mean_travel_s"]) - float(row["mean_travel_s"]))
+        return svg_spans.Estimate(float(default["mean_travel_s"]) - float(row["mean_travel_s"]))
     lo, hi = saved["ci95"]
-    return svg.Estimate(float(saved["seconds"]), float(lo), float(hi))
+    return svg_spans.Estimate(float(saved["seconds"]), float(lo), float(hi))
 
 
 def _saved_parts(pb: PlanningBenefit) -> Markup:
@@ -220,7 +220,7 @@ def _saved_parts(pb: PlanningBenefit) -> Markup:
         if "default" not in rows:
             continue
         series.append(
-            svg.EstimateSeries(
+            svg_spans.EstimateSeries(
                 legend,
                 colour,
                 tuple(_saved_of(rows[k], rows["default"]) if k in rows else None for k in names),
@@ -245,7 +245,7 @@ def _saved_parts(pb: PlanningBenefit) -> Markup:
     if not intervals:
         caption += " This learning.json has no intervals (rerun make learning): points only."
     out += figure(
-        svg.interval_chart(
+        svg_spans.interval_chart(
             names,
             series,
             "Seconds saved per task against default costs",

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 from markupsafe import Markup
 
-from pipeline.interfaces.report import svg, svg_map
+from pipeline.interfaces.report import svg, svg_map, svg_spans
 from pipeline.interfaces.report.render import (
     bullets,
     figure,
@@ -115,7 +115,7 @@ def _recovered_parts(view: TraceView, tz: str) -> Markup:
     )
     x = svg.axis([0.0, span_s / 60.0], "minutes since the start")
     bars = [
-        svg.Bar(
+        svg_spans.Bar(
             lane,
             (e.entry_ns - t0) / 6e10,
             (e.exit_ns - t0) / 6e10,
@@ -127,7 +127,9 @@ def _recovered_parts(view: TraceView, tz: str) -> Markup:
         for i, (e, lane) in enumerate(zip(events, lanes(events), strict=True))
     ]
     out += figure(
-        svg.timeline(bars, x, f"Recovered traversals of trace {view.trace}", lane_label="lane"),
+        svg_spans.timeline(
+            bars, x, f"Recovered traversals of trace {view.trace}", lane_label="lane"
+        ),
         "Each bar one recovered traversal from entry to exit, labelled with its arc. Lane 0 holds "
         "them while they follow one another; a traversal that starts before the one before it "
         "has ended is pushed to the next lane: every bar below lane 0 is time the recovery puts "
