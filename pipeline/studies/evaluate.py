@@ -229,7 +229,7 @@ def _worker(args: tuple[DataPaths, dict[str, Path], list[str]]) -> list[dict[str
     return out
 
 
-def summarise(per_trace: list[dict[str, Any]]) -> dict[str, Any]:
+def _summarise(per_trace: list[dict[str, Any]]) -> dict[str, Any]:
     """Precision, recall, F1 and median relative weight error per method over all traces."""
     out: dict[str, Any] = {
         "traces": len(per_trace),
@@ -269,7 +269,7 @@ def evaluate_recovery(dp: DataPaths, out: Path | None = None, jobs: int = 1) -> 
     compact_tables(dp, jobs, progress=False)  # the recoveries table is read through it
     report = {
         "dataset": str(dp.root),
-        **summarise(per_trace),
+        **_summarise(per_trace),
         "seconds": round(time.perf_counter() - t0, 1),
     }
     print(f"evaluated {len(per_trace)} traces with truth in {report['seconds']} s", file=sys.stderr)
@@ -325,7 +325,7 @@ def evidence_study(dp: DataPaths, modes: tuple[str, ...], jobs: int = 1) -> dict
     for mode in modes:
         work = [(dp, t, mode) for t in ingested_traces(dp)]
         per_trace = [r for r in parallel_map(_evidence_worker, work, jobs) if r is not None]
-        out[mode] = summarise(per_trace)
+        out[mode] = _summarise(per_trace)
         print(
             f"evidence {mode}: viterbi F1 {out[mode]['viterbi']['f1']}, median weight error "
             f"{out[mode]['viterbi']['median_weight_error']}",

@@ -17,16 +17,16 @@ from pipeline.interfaces.report.svg import (
     text,
 )
 
-DAY_NAMES = ("Sun", "Mon", "Tue", "Wed", "Thu", "Fri", "Sat")  # events' 0 = Sunday
+_DAY_NAMES = ("Sun", "Mon", "Tue", "Wed", "Thu", "Fri", "Sat")  # events' 0 = Sunday
 
 
 def _category_text(feature: str, cats: Sequence[Any], limit: int = 6) -> str:
-    names = [DAY_NAMES[int(c)] if feature == "day_of_week" else str(c) for c in cats]
+    names = [_DAY_NAMES[int(c)] if feature == "day_of_week" else str(c) for c in cats]
     shown = names if len(names) <= limit else [*names[:limit], f"... +{len(names) - limit}"]
     return "{" + ", ".join(shown) + "}"
 
 
-def split_text(doc: Mapping[str, Any], node: int) -> str:
+def _split_text(doc: Mapping[str, Any], node: int) -> str:
     """The condition of an internal node (true goes left), in the paper's style."""
     f = doc["nodes"]["feature"][node]
     thr = float(doc["nodes"]["threshold"][node])
@@ -98,7 +98,7 @@ def tree_svg(doc: Mapping[str, Any], title: str) -> Markup:
             out.append(text(cx(n), y0 + 13, f"leaf {n}", 10, "middle", ' font-weight="bold"'))
             out.append(text(cx(n), y0 + 25, stats, 10, "middle"))
         else:
-            cond = split_text(doc, n)
+            cond = _split_text(doc, n)
             shown = cond if len(cond) <= 28 else cond[:27] + "..."
             label = text(cx(n), y0 + 13, shown, 9.5, "middle", ' font-weight="bold"')
             stat = text(cx(n), y0 + 25, stats, 10, "middle")

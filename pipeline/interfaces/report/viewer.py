@@ -36,7 +36,7 @@ from pipeline.model.world import World
 
 VIEWER_TRACES = 8
 CLOUD_STEPS = 4
-CLOUD_PARTICLES = 30  # the most likely particles drawn of a bag's cloud
+_CLOUD_PARTICLES = 30  # the most likely particles drawn of a bag's cloud
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,7 @@ def _picks(n: int) -> list[int]:
     return sorted({round(i * (n - 1) / (CLOUD_STEPS - 1)) for i in range(CLOUD_STEPS)}) if n else []
 
 
-def trace_view(path: Path, trace: str, shown: str) -> TraceView | None:
+def _trace_view(path: Path, trace: str, shown: str) -> TraceView | None:
     """The view of one trace file, or None when it has no ``/viz/map`` message."""
     scene: dict[str, Any] | None = None
     start_ns = -1
@@ -164,7 +164,7 @@ def trace_view(path: Path, trace: str, shown: str) -> TraceView | None:
     )
 
 
-def bag_view(path: Path, trace: str, shown: str, world: World, cfg: rosbag.BagConfig) -> TraceView:
+def _bag_view(path: Path, trace: str, shown: str, world: World, cfg: rosbag.BagConfig) -> TraceView:
     """The view of one ROS 2 bag on the site's map (raises TraceError for an unreadable bag)."""
     bag = rosbag.read_bag(path, cfg, label=shown)
     clouds = bag.clouds
@@ -184,7 +184,7 @@ def bag_view(path: Path, trace: str, shown: str, world: World, cfg: rosbag.BagCo
     if clouds is not None:
         for k in _picks(len(clouds)):
             lo, hi = int(clouds.offsets[k]), int(clouds.offsets[k + 1])
-            order = lo + np.argsort(-clouds.weight[lo:hi], kind="stable")[:CLOUD_PARTICLES]
+            order = lo + np.argsort(-clouds.weight[lo:hi], kind="stable")[:_CLOUD_PARTICLES]
             poses = tuple(
                 (float(clouds.x[i]), float(clouds.y[i]), float(clouds.yaw[i])) for i in order
             )
@@ -258,9 +258,9 @@ def viewer_traces(dp: DataPaths, world: World) -> list[TraceView]:
         try:
             if rosbag.is_bag(p):
                 cfg = cfg or rosbag.load_config(dp.root)
-                view: TraceView | None = bag_view(p, str(trace), str(shown), world, cfg)
+                view: TraceView | None = _bag_view(p, str(trace), str(shown), world, cfg)
             elif p.is_file():
-                view = trace_view(p, str(trace), str(shown))
+                view = _trace_view(p, str(trace), str(shown))
             else:
                 continue
         except (OSError, ValueError, KeyError, TypeError, McapError, SitcostError):

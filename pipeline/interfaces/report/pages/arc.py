@@ -11,13 +11,13 @@ from pipeline.interfaces.report import svg, svg_tree
 from pipeline.interfaces.report.context import Context, run
 from pipeline.interfaces.report.render import figure, heading, page, para, row, table
 
-EVENT_ROWS = 200  # rows of the events table on a per-arc page
+_EVENT_ROWS = 200  # rows of the events table on a per-arc page
 
 
 WEEKDAY_COLOUR, WEEKEND_COLOUR = "#1f77b4", "#d62728"
 
 
-def cv_chart(doc: dict[str, Any]) -> Markup:
+def _cv_chart(doc: dict[str, Any]) -> Markup:
     """Mean +- std of the CV error against tree size, the chosen size marked (or a notice)."""
     cv = doc.get("cv", {})
     if not cv.get("folds"):
@@ -44,7 +44,7 @@ def cv_chart(doc: dict[str, Any]) -> Markup:
     )
 
 
-def events_scatter(ev: pl.DataFrame, arc: int) -> Markup:
+def _events_scatter(ev: pl.DataFrame, arc: int) -> Markup:
     """Weight against time of day of an arc's traversals, weekdays and weekends apart."""
     tr = ev.filter(pl.col("kind") == "traversal")
     dots = [
@@ -86,8 +86,8 @@ def arc_page(ctx: Context, arc: int, doc: dict[str, Any]) -> str:
             "leaf", "weight", "events", "sample_weight", "rule"
         )
         body += table(leaves.columns, leaves.rows())
-    body += row(figure(cv_chart(doc)), figure(events_scatter(ev, arc)))
-    shown = ev.head(EVENT_ROWS)
+    body += row(figure(_cv_chart(doc)), figure(_events_scatter(ev, arc)))
+    shown = ev.head(_EVENT_ROWS)
     body += heading(f"Events ({ev.height}; the first {shown.height} in time order)") + table(
         shown.columns, shown.rows(), scroll=True
     )

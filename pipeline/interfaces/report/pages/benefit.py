@@ -187,7 +187,7 @@ def _benefit_parts(pb: PlanningBenefit, training: dict[str, Any]) -> Markup:
     return out
 
 
-SAVED_MEASURES = (
+_SAVED_MEASURES = (
     ("simulation", "simulated", "#9aa7b4"),
     ("simulation_adjusted", "simulated, adjusted", "#1f5fd6"),
     ("true_model", "under the true model", "#15a34a"),
@@ -212,10 +212,10 @@ def _saved_of(row: PlannerRow, default: PlannerRow) -> svg_spans.Estimate:
 def _saved_parts(pb: PlanningBenefit) -> Markup:
     """Seconds saved per task against default costs, every planner with its intervals; where
     the learned lookup never routes otherwise than default costs, that said in words."""
-    tables = {key: pb[key] for key, _, _ in SAVED_MEASURES}  # type: ignore[literal-required]
+    tables = {key: pb[key] for key, _, _ in _SAVED_MEASURES}  # type: ignore[literal-required]
     names = [r["planner"] for r in pb["simulation"]["rows"] if r["planner"] != "default"]
     series = []
-    for key, legend, colour in SAVED_MEASURES:
+    for key, legend, colour in _SAVED_MEASURES:
         rows = {r["planner"]: r for r in tables[key]["rows"]}
         if "default" not in rows:
             continue

@@ -8,7 +8,7 @@ from pipeline.interfaces.report.render import figure, heading, missing, page, pa
 from pipeline.studies.learning.findings import corridor_day
 
 
-def corridor_arcs(ctx: Context) -> dict[str, list[int]]:
+def _corridor_arcs(ctx: Context) -> dict[str, list[int]]:
     """Per corridor, its non-door arcs that have a tree (the arcs corridor_day averages)."""
     trees = tree_arc_ids(ctx)
     out: dict[str, list[int]] = {}
@@ -24,7 +24,7 @@ def day_page(ctx: Context) -> str:
         return page("Cost through a day", missing("the cost lookup", "sitcost train"))
     day = ctx.situations[0].date()
     rows = corridor_day(ctx.lookup, ctx.world, day, ctx.speed_cm_s)
-    groups = corridor_arcs(ctx)
+    groups = _corridor_arcs(ctx)
     secs = [_clock_s(r["time"]) for r in rows]
     curves = {c: tuple(zip(secs, [float(r[c]) for r in rows], strict=True)) for c in groups}
     colour = {c: svg.PALETTE[i % len(svg.PALETTE)] for i, c in enumerate(groups)}

@@ -100,7 +100,7 @@ def grid_page(doc: dict[str, Any] | None, why: str, path: Path) -> str:
     study = doc.get("study_planners")
     if isinstance(study, dict) and isinstance(study.get("note"), str):
         body += para(study["note"])
-    for key, title in GRID_SECTIONS:
+    for key, title in _GRID_SECTIONS:
         sec = doc.get(key)
         if isinstance(sec, dict) and isinstance(sec.get("rows"), list):
             body += heading(title) + _grid_section(sec)
@@ -108,7 +108,7 @@ def grid_page(doc: dict[str, Any] | None, why: str, path: Path) -> str:
     return page("Grid testbed", body)
 
 
-GRID_SECTIONS = (
+_GRID_SECTIONS = (
     ("test", "Success rate per K: the headline planners on the test maps"),
     ("ablations", "Success rate per K: the ablations on the test maps"),
     ("train", "Success rate per K off the test maps: training maps"),

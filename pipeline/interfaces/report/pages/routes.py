@@ -12,12 +12,12 @@ from pipeline.model.planner import NoRoute, Plan, Planner, arc_time_s
 from pipeline.model.world import World
 
 
-def plan_cost(world: World, plan: Plan, weights: dict[int, float], speed: float) -> float:
+def _plan_cost(world: World, plan: Plan, weights: dict[int, float], speed: float) -> float:
     """Expected seconds of a plan's arcs under another cost map."""
     return sum(arc_time_s(world.arcs[a], weights[a], speed) for a in plan.arcs)
 
 
-def route_tasks(ctx: Context, when: datetime) -> list[tuple[str, str]]:
+def _route_tasks(ctx: Context, when: datetime) -> list[tuple[str, str]]:
     """The first two task stops, and the stop pair whose route learning changes most."""
     stops = list(ctx.world.tasks.stops)
     if len(stops) < 2:
@@ -56,7 +56,7 @@ def routes_page(ctx: Context) -> str:
         "the route with every weight at the default 1.0 on the default map; right: the "
         "route with the learned weights, on the map by learned cost."
     )
-    for start, goal in route_tasks(ctx, when):
+    for start, goal in _route_tasks(ctx, when):
         try:
             pd = Planner(ctx.world, None, ctx.speed_cm_s).plan(start, goal, when)
             pln = Planner(ctx.world, ctx.lookup, ctx.speed_cm_s).plan(start, goal, when)
@@ -88,7 +88,7 @@ def routes_page(ctx: Context) -> str:
                 [
                     "learned",
                     " ".join(map(str, pln.arcs)),
-                    plan_cost(ctx.world, pln, dict.fromkeys(ctx.world.arcs, 1.0), ctx.speed_cm_s),
+                    _plan_cost(ctx.world, pln, dict.fromkeys(ctx.world.arcs, 1.0), ctx.speed_cm_s),
                     pln.expected_s,
                 ],
             ],

@@ -23,8 +23,8 @@ from pipeline.interfaces.report.viewer import VIEWER_TRACES, Recovered, TraceVie
 from pipeline.model.clock import local_iso
 
 # colours no map line uses (arcs: grey corridors, blue doors, purple lobby, cost classes)
-CLOUD_COLOURS = ("#2ca02c", "#ff7f0e", "#17becf", "#bcbd22")
-LANE_COLOURS = ("#d62728", "#9467bd")  # the timeline's bars, alternating along a lane
+_CLOUD_COLOURS = ("#2ca02c", "#ff7f0e", "#17becf", "#bcbd22")
+_LANE_COLOURS = ("#d62728", "#9467bd")  # the timeline's bars, alternating along a lane
 
 
 def page_name(trace: str) -> str:
@@ -120,7 +120,7 @@ def _recovered_parts(view: TraceView, tz: str) -> Markup:
             (e.entry_ns - t0) / 6e10,
             (e.exit_ns - t0) / 6e10,
             str(e.arc),
-            LANE_COLOURS[i % len(LANE_COLOURS)],
+            _LANE_COLOURS[i % len(_LANE_COLOURS)],
             f"event {e.event}: arc {e.arc} ({e.u}-{e.v}) {_clock(e.entry_ns, tz)}-"
             f"{_clock(e.exit_ns, tz)}, weight {e.weight:.2f}, support {e.support_share:.2f}",
         )
@@ -205,7 +205,7 @@ def trace_page(view: TraceView, tz: str) -> str:
     clouds = [
         svg_map.Cloud(
             f"belief at step {k} ({local_iso(t_ns, tz)[11:19]})",
-            CLOUD_COLOURS[i % len(CLOUD_COLOURS)],
+            _CLOUD_COLOURS[i % len(_CLOUD_COLOURS)],
             poses,
         )
         for i, (k, t_ns, poses) in enumerate(view.clouds)
