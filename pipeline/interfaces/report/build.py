@@ -22,6 +22,7 @@ from pipeline.interfaces.report import viewer
 from pipeline.interfaces.report.context import (
     Context,
     dataset_entry,
+    health_rows,
     load_trees,
     open_context,
     read_json,
@@ -77,6 +78,9 @@ def _write_pages(
     rec, rec_why = dataset_entry(*read_json(recovery), key, "viterbi", recovery)
     lrn, lrn_why = dataset_entry(*read_json(learning), key, "planning_benefit", learning)
     grd, grd_why = read_json(grid)
+    views = viewer.viewer_traces(ctx.dp, ctx.world)
+    health = health_rows(ctx)
+    by_trace = {r["trace"]: r for r in health.iter_rows(named=True)} if health is not None else {}
     extra = {
         "recovery.html": "" if rec else " (not computed yet: make eval)",
         "benefit.html": "" if lrn else " (not computed yet: make learning)",
@@ -85,7 +89,9 @@ def _write_pages(
     docs: dict[str, str] = {
         "index.html": index_page(ctx, worlds, extra),
         "dataset.html": dataset_page(ctx, worlds, rejects),
-        "recovery.html": recovery_page(ctx, rec, rec_why, recovery),
+        "recovery.html": recovery_page(
+            ctx, rec, rec_why, recovery, health, frozenset(v.trace for v in views)
+        ),
         "costs.html": costs_page(ctx),
         "day.html": day_page(ctx),
         "routes.html": routes_page(ctx),
@@ -98,10 +104,9 @@ def _write_pages(
         if i % 20 == 0:
             print(f"report: arc pages {i}/{len(trees)}", file=sys.stderr, flush=True)
         docs[f"arc-{arc}.html"] = arc_page(ctx, arc, doc)
-    views = viewer.viewer_traces(ctx.dp, ctx.world)
     docs["traces.html"] = traces_page(views)
     for v in views:
-        docs[page_name(v.trace)] = trace_page(v, ctx.world.timezone)
+        docs[page_name(v.trace)] = trace_page(v, ctx.world.timezone, by_trace.get(v.trace))
     written = []
     for name, html in docs.items():
         path = out / name

@@ -177,3 +177,11 @@ def open_context(
     lookup = CostLookup.load(dp.costs) if dp.costs.is_file() else None
     sits = tuple(situations) if situations else default_situations(w, first_day)
     return Context(dp, con, w, lookup, speed, first_day, sits)
+
+
+def health_rows(ctx: Context) -> pl.DataFrame | None:
+    """Each recovered trace's health without ground truth (sql/report_health.sql), or None
+    where the dataset's views have no ``trace_health`` (pipeline.formats.db.STAGING)."""
+    if "trace_health" not in db.STAGING:
+        return None
+    return run(ctx.con, "report_health")

@@ -80,9 +80,12 @@ def join(parts: Iterable[str]) -> Markup:
 
 
 def cell(value: object) -> tuple[bool, str]:
-    """One table cell as (numeric, text): numbers right-aligned with fixed formatting, None empty."""
+    """One table cell as (numeric, text): numbers right-aligned with fixed formatting, None empty,
+    Markup (a link) kept as it is, any other text escaped."""
     if value is None:
         return False, ""
+    if isinstance(value, Markup):
+        return False, value
     if isinstance(value, bool):
         return False, "yes" if value else "no"
     if isinstance(value, int):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from markupsafe import Markup
 
@@ -199,9 +200,10 @@ def _recovered_parts(view: TraceView, tz: str) -> Markup:
     return out
 
 
-def trace_page(view: TraceView, tz: str) -> str:
+def trace_page(view: TraceView, tz: str, health: dict[str, Any] | None = None) -> str:
     """One trace on its map: its belief at a few steps, its true path (where the trace has the
-    truth channel) and the traversals recovered from it."""
+    truth channel) and the traversals recovered from it; ``health``: the trace's row of
+    sql/report_health.sql, where the dataset has one."""
     clouds = [
         svg_map.Cloud(
             f"belief at step {k} ({local_iso(t_ns, tz)[11:19]})",
@@ -238,6 +240,14 @@ def trace_page(view: TraceView, tz: str) -> str:
         ("steps" if view.kind == "trace" else "AMCL updates", view.steps),
         ("recovered traversals", len(view.recovered)),
     ]
+    if health is not None:
+        share = health.get("explained_share")
+        facts += [
+            ("recovery", "plausible" if health.get("plausible") else health.get("warning")),
+            ("seconds on two arcs at once", health.get("overlap_s")),
+            ("traversals faster than possible", health.get("n_too_fast")),
+            ("moving time inside a traversal", None if share is None else f"{share:.0%}"),
+        ]
     if view.kind == "trace":
         caption = (
             "The map as the trace's foxglove.SceneUpdate draws it; the true path "
