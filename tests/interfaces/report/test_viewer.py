@@ -9,8 +9,10 @@ from pathlib import Path
 
 import polars as pl
 import pytest
+from markupsafe import escape
 
 from pipeline.core.paths import DataPaths
+from pipeline.formats import db
 from pipeline.formats.catalog import dataset_world, scan
 from pipeline.interfaces.report import svg_map
 from pipeline.interfaces.report.build import build_report
@@ -53,6 +55,24 @@ def test_bag_traces_get_pages_with_their_recovered_traversals(
             assert f"arc {arc} ({a.u}-{a.v})" in page  # hover text of its stroke and bar
     index = (tmp_path / "traces.html").read_text()
     assert 'href="trace-depot-0.html"' in index and "recovered traversals" in index
+
+
+@pytest.mark.skipif(
+    "trace_health" not in db.STAGING, reason="the health table lands with branch arc-recovery"
+)
+def test_recovery_health_is_reported_without_ground_truth(bags: DataPaths, tmp_path: Path) -> None:
+    build_report(bags, tmp_path)  # no recovery.json: a real robot has no truth channel
+    recovery = (tmp_path / "recovery.html").read_text()
+    assert "recovery.json: not computed yet" in recovery
+    assert "Recovery health without ground truth" in recovery
+    health = db.query(bags, "report_health")
+    assert sorted(health["trace"].to_list()) == ["depot-0", "depot-1"]
+    for r in health.iter_rows(named=True):
+        assert f'<a href="trace-{r["trace"]}.html">{r["trace"]}</a>' in recovery
+        page = (tmp_path / f"trace-{r['trace']}.html").read_text()
+        verdict = "plausible" if r["plausible"] else r["warning"]
+        assert f"<td>recovery</td><td>{escape(verdict)}</td>" in page
+        assert f"{r['explained_share']:.0%}" in page
 
 
 def test_recovered_lanes_never_overlap_and_cover_the_overlap(small_dataset: DataPaths) -> None:
