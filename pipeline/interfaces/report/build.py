@@ -78,9 +78,10 @@ def _write_pages(
     rec, rec_why = dataset_entry(*read_json(recovery), key, "viterbi", recovery)
     lrn, lrn_why = dataset_entry(*read_json(learning), key, "planning_benefit", learning)
     grd, grd_why = read_json(grid)
-    views = viewer.viewer_traces(ctx.dp, ctx.world)
     health = health_rows(ctx)
     by_trace = {r["trace"]: r for r in health.iter_rows(named=True)} if health is not None else {}
+    implausible = [t for t, r in by_trace.items() if not r["plausible"]]  # shown first
+    views = viewer.viewer_traces(ctx.dp, ctx.world, implausible)
     extra = {
         "recovery.html": "" if rec else " (not computed yet: make eval)",
         "benefit.html": "" if lrn else " (not computed yet: make learning)",

@@ -10,14 +10,16 @@ bag: the site's map (the same SceneUpdate, from the world), the believed path fr
 CLOUD_STEPS clouds; no true path. For both, the recovered traversals are the trace's rows of the
 events table (arc, entry and exit), each with its arc's end nodes from the world.
 
-Pages are made for a handful of traces: the first VIEWER_TRACES robot traces in id order whose
-raw file is at hand and readable (own traces written before the Foxglove channels have none).
+Pages are made for a handful of traces: the first VIEWER_TRACES robot traces whose raw file is
+at hand and readable, those the report names first (the implausible ones), then by id. Own traces
+written before the Foxglove channels have none.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -236,17 +238,23 @@ def recovered_events(dp: DataPaths, trace: str, world: World) -> tuple[Recovered
     return tuple(out)
 
 
-def viewer_traces(dp: DataPaths, world: World) -> list[TraceView]:
-    """Views of the first VIEWER_TRACES robot traces (by id) whose raw file is readable: the
-    project's traces with the Foxglove channels, and bags (on ``world``'s map)."""
+def viewer_traces(dp: DataPaths, world: World, first: Sequence[str] = ()) -> list[TraceView]:
+    """Views of the first VIEWER_TRACES robot traces whose raw file is readable: the project's
+    traces with the Foxglove channels, and bags (on ``world``'s map). The traces in ``first``
+    come first (in their order), then the others by id."""
     if not dp.traces.exists():
         return []
+    rank = {t: i for i, t in enumerate(first)}
     rows = (
         scan(dp, "traces")
         .filter(pl.col("kind") == "robot")
         .select("trace", "file")
         .sort("trace")
         .collect()
+    )
+    rows = rows.sort(
+        pl.col("trace").replace_strict(rank, default=len(rank), return_dtype=pl.Int64),
+        maintain_order=True,
     )
     cfg: rosbag.BagConfig | None = None
     out: list[TraceView] = []

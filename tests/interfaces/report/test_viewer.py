@@ -107,3 +107,12 @@ def test_the_belief_stays_near_the_arcs_recovered_from_it(small_dataset: DataPat
         assert sorted(gaps)[len(gaps) // 2] < 0.5
         inside = {t for run in runs for t, _ in run}
         assert all(any(e.entry_ns <= t <= e.exit_ns for e in v.recovered) for t in inside)
+
+
+def test_the_traces_named_first_get_their_pages_first(small_dataset: DataPaths) -> None:
+    world = dataset_world(small_dataset)
+    by_id = [v.trace for v in viewer_traces(small_dataset, world)]
+    assert by_id == sorted(by_id)
+    first = [by_id[-1], by_id[2]]  # as the implausible traces would be named
+    got = [v.trace for v in viewer_traces(small_dataset, world, first)]
+    assert got == first + [t for t in by_id if t not in first]

@@ -271,8 +271,9 @@ def trace_page(view: TraceView, tz: str, health: dict[str, Any] | None = None) -
 def traces_page(views: list[TraceView]) -> str:
     """The list of trace viewer pages."""
     body = para(
-        f"A static viewer for the first {VIEWER_TRACES} robot traces (by id) whose raw file is "
-        "at hand: the project's traces with Foxglove's well-known channels (the map, the true path "
+        f"A static viewer for the first {VIEWER_TRACES} robot traces whose raw file is at hand "
+        "(by id; where the dataset has recovery health, the implausible ones first): the project's "
+        "traces with Foxglove's well-known channels (the map, the true path "
         "and the belief at a few steps, the messages Foxglove shows) and ROS 2 bags (the site's "
         "map, AMCL's pose and particle clouds), each with the traversals recovered from it."
     )
