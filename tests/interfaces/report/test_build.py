@@ -25,6 +25,7 @@ from pipeline.grid.protocol import run_protocol
 from pipeline.grid.results import build_report as grid_json
 from pipeline.interfaces.report import svg_map
 from pipeline.interfaces.report.context import default_situations
+from pipeline.interfaces.report.pages.benefit import benefit_page
 from pipeline.interfaces.report.pages.grid import grid_page
 from pipeline.interfaces.report.viewer import CLOUD_STEPS
 from pipeline.model.world import load_world, parse_world
@@ -201,26 +202,21 @@ def test_the_benefit_page_says_when_there_is_no_gain_to_share(
 
 
 def test_the_benefit_page_plots_seconds_saved_and_says_when_no_route_changes(
-    trained_small: DataPaths, json_reports: dict[str, Path], tmp_path: Path
+    json_reports: dict[str, Path],
 ) -> None:
     """The real study's figures as computed; with the learned lookup routing as default costs
     on every task (the depot's case); and as an older learning.json without intervals."""
     doc = orjson.loads(json_reports["learning"].read_bytes())
     (entry,) = doc.values()
     pb = entry["planning_benefit"]
-    files = {k: v for k, v in json_reports.items() if k != "learning"}
     planners = [r["planner"] for r in pb["simulation"]["rows"] if r["planner"] != "default"]
 
-    def benefit(name: str) -> str:
-        learning = tmp_path / f"{name}.json"
-        learning.write_bytes(orjson.dumps(doc))
-        build(trained_small, tmp_path / name, {**files, "learning": learning})
-        return (tmp_path / name / "benefit.html").read_text()
+    def chart_of(page: str) -> str:
+        chart = page[page.index("Seconds saved per task against default costs") :]
+        return chart[: chart.index("</svg>")]
 
-    page = benefit("as-computed")
-    chart = page[page.index("Seconds saved per task against default costs") :]
-    chart = chart[: chart.index("</svg>")]
-    marks = re.findall(r"<circle [^>]*><title>([^<]*)</title>", chart)
+    page = benefit_page(entry, "", json_reports["learning"])
+    marks = re.findall(r"<circle [^>]*><title>([^<]*)</title>", chart_of(page))
     assert len(marks) == 3 * len(planners)  # simulated, adjusted, true model per planner
     learned = next(r for r in pb["true_model"]["rows"] if r["planner"] == "learned")
     lo, hi = learned["saved"]["ci95"]
@@ -231,17 +227,16 @@ def test_the_benefit_page_plots_seconds_saved_and_says_when_no_route_changes(
     assert "plans the same route as default costs on every task" not in page
     for key in ("simulation", "simulation_adjusted", "true_model"):
         pb[key]["rerouted"]["learned"] = 0
-    page = benefit("never-rerouted")
+    page = benefit_page(entry, "", json_reports["learning"])
     assert "plans the same route as default costs on every task" in page
     assert "same routes as default" in page
     for key in ("simulation", "simulation_adjusted", "true_model"):
         del pb[key]["rerouted"]
         for r in pb[key]["rows"]:
             del r["saved"]
-    page = benefit("older")
+    page = benefit_page(entry, "", json_reports["learning"])
     assert "has no intervals (rerun make learning): points only" in page
-    chart = page[page.index("Seconds saved per task against default costs") :]
-    assert len(re.findall(r"<circle ", chart[: chart.index("</svg>")])) == 3 * len(planners)
+    assert len(re.findall(r"<circle ", chart_of(page))) == 3 * len(planners)
 
 
 def test_stale_arc_pages_are_removed(trained_small: DataPaths, tmp_path: Path) -> None:

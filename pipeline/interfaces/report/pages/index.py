@@ -22,7 +22,11 @@ def index_page(ctx: Context, worlds: pl.DataFrame, extra: dict[str, str]) -> str
     ]
     pages_ = [
         ("dataset.html", "Dataset", "traces, steps, traversals, arcs, rejected files and why"),
-        ("recovery.html", "Recovery", "recovered traversals against the truth channel"),
+        (
+            "recovery.html",
+            "Recovery",
+            "recovered traversals against the truth channel, and their health without it",
+        ),
         (
             "costs.html",
             "Learned costs",
