@@ -6,14 +6,15 @@ import pytest
 
 from pipeline.core.paths import DataPaths
 from pipeline.formats.catalog import dataset_world
-from pipeline.stages.train import train_all
+from pipeline.model.settings import TrainingSettings
 from pipeline.studies.evaluate import truth_rows
 from pipeline.studies.learning.truth import OraclePlanner, true_model
+from pipeline.wiring.shells import train_stage
 
 
 @pytest.fixture(scope="session")
 def trained(small_dataset: DataPaths) -> DataPaths:
-    train_all(small_dataset, min_events=5)
+    train_stage(small_dataset, TrainingSettings(min_events=5))
     return small_dataset
 
 
