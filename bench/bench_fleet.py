@@ -7,7 +7,8 @@ For each N it times, in the same run, on the compacted layer (db.connect), on th
 (only up to --staging-max traces: it opens every partition) and on the baseline (the same rows,
 one Parquet file per table):
 the events group-by, a one-trace filter, a beliefs aggregate, the training query, opening the
-SQL shell; then ``make process`` once (it writes the processed index, or reads it), a no-op
+SQL shell, and the events group-by as a user runs it: the whole ``sitcost sql`` process against a
+bare Python + DuckDB process over the single file; then ``make process`` once (it writes the processed index, or reads it), a no-op
 ``make process``, adding one trace (``make process``: all stages and the compaction) and
 removing it again. Wall and CPU seconds (make and its children): on a shared machine the CPU
 time is what the work costs. Targets at 100,000 traces: every query within 2x of the baseline,
@@ -15,7 +16,8 @@ the no-op make under 5 s, adding a trace under 10 s. Also the disk of the compac
 staging. Run: ``python bench/bench_fleet.py --sizes 1000,10000 [--source data/default]
 [--jobs 2] [--cache data/bench-cache]`` after ``make data process``; needs about 45 KiB of new
 disk and 10 inodes per trace. With --cache the datasets (and baselines) are kept and the next
-run starts from them (the dataset as built: the added trace is removed again).
+run starts from them (the dataset as built: the added trace is removed again); --no-make skips
+the make timings.
 """
 
 from __future__ import annotations
@@ -127,6 +129,23 @@ def timed_queries(con: duckdb.DuckDBPyConnection) -> dict[str, float]:
     return out
 
 
+def whole_process(root: Path, single: Path) -> tuple[float, float]:
+    """Wall seconds (best of 3) of the events group-by as a user runs it: the whole
+    ``sitcost sql`` process, and a bare Python + DuckDB process over the single file."""
+    sql = QUERIES["events group-by"]
+    sitcost = [str(Path(sys.executable).parent / "sitcost"), "--data", str(root), "sql", sql]
+    bare = (
+        "import duckdb, sys; duckdb.sql(sys.argv[1].replace('from events', "
+        "'from read_parquet(' + repr(sys.argv[2]) + ')')).fetchall()"
+    )
+    plain = [sys.executable, "-c", bare, sql, str(single / "events.parquet")]
+
+    def run(cmd: list[str]) -> None:
+        subprocess.run(cmd, check=True, capture_output=True)
+
+    return best_of(lambda: run(sitcost)), best_of(lambda: run(plain))
+
+
 def make(root: Path, *targets: str) -> tuple[float, float]:
     """Wall time and CPU time (user + system, of make and its children) of one make, s.
 
@@ -153,7 +172,13 @@ def disk(folder: Path) -> tuple[int, int]:
 
 
 def run_size(
-    source: DataPaths, tmp: Path, n: int, staging_max: int, cached: bool, jobs: int
+    source: DataPaths,
+    tmp: Path,
+    n: int,
+    staging_max: int,
+    cached: bool,
+    jobs: int,
+    no_make: bool = False,
 ) -> None:
     root = tmp / f"fleet-{n}"
     single = tmp / f"single-{n}"
@@ -193,6 +218,31 @@ def run_size(
         f"  {'open the SQL shell':18} single file {t_open_base:8.4f} s  compacted "
         f"{t_open:8.4f} s ({t_open / t_open_base:5.2f}x)"
     )
+    t_cli, t_bare = whole_process(root, single)
+    print(
+        f"  {'sitcost sql (whole process)':18} bare python+duckdb, single file {t_bare:8.4f} s  "
+        f"sitcost sql {t_cli:8.4f} s ({t_cli / t_bare:5.2f}x)"
+    )
+    if not no_make:
+        make_timings(source, dp, n)
+    c_size, c_files = disk(dp.compact)
+    s_size = s_files = 0
+    for table in compact.TABLES:
+        if (dp.root / table).is_dir():
+            a, b = disk(dp.root / table)
+            s_size, s_files = s_size + a, s_files + b
+    print(
+        f"  disk: compacted {c_size / 2**20:.1f} MiB in {c_files} files, staging "
+        f"{s_size / 2**20:.1f} MiB in {s_files} files ({c_size / s_size:.2f}x)"
+    )
+    if not cached:
+        shutil.rmtree(root)
+        shutil.rmtree(single)
+
+
+def make_timings(source: DataPaths, dp: DataPaths, n: int) -> None:
+    """``make process`` first, no-op, adding one trace and removing it again."""
+    root = dp.root
     (root / ".stamps" / "processed").unlink(missing_ok=True)  # make runs sitcost process
     fresh = not index_file(dp).exists()
     t_first, c_first = make(root, "process")
@@ -217,19 +267,6 @@ def run_size(
     t_rm, c_rm = make(root, "process")
     assert new.stem not in compact.traces(dp)
     print(f"  remove it again (make process): {t_rm:.1f} s wall / {c_rm:.1f} s CPU")
-    c_size, c_files = disk(dp.compact)
-    s_size = s_files = 0
-    for table in compact.TABLES:
-        if (dp.root / table).is_dir():
-            a, b = disk(dp.root / table)
-            s_size, s_files = s_size + a, s_files + b
-    print(
-        f"  disk: compacted {c_size / 2**20:.1f} MiB in {c_files} files, staging "
-        f"{s_size / 2**20:.1f} MiB in {s_files} files ({c_size / s_size:.2f}x)"
-    )
-    if not cached:
-        shutil.rmtree(root)
-        shutil.rmtree(single)
 
 
 def baseline_open(folder: Path) -> None:
@@ -243,6 +280,7 @@ def main() -> int:
     ap.add_argument("--staging-max", type=int, default=10000)
     ap.add_argument("--tmp", default=str(REPO / "data"), help="where the datasets go (same fs)")
     ap.add_argument("--jobs", type=int, default=1, help="processes of the first compaction")
+    ap.add_argument("--no-make", action="store_true", help="only the queries, not make process")
     ap.add_argument(
         "--cache",
         help="keep the datasets (and their baselines) in this folder and reuse them next time",
@@ -257,11 +295,11 @@ def main() -> int:
     if args.cache:
         Path(args.cache).mkdir(parents=True, exist_ok=True)
         for n in sizes:
-            run_size(source, Path(args.cache), n, args.staging_max, True, args.jobs)
+            run_size(source, Path(args.cache), n, args.staging_max, True, args.jobs, args.no_make)
         return 0
     with tempfile.TemporaryDirectory(dir=args.tmp, prefix="bench-fleet-") as tmp:
         for n in sizes:
-            run_size(source, Path(tmp), n, args.staging_max, False, args.jobs)
+            run_size(source, Path(tmp), n, args.staging_max, False, args.jobs, args.no_make)
     return 0
 
 
