@@ -16,8 +16,11 @@ from typing import Any
 
 import duckdb
 import polars as pl
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from pipeline.core import paths, tables
+from pipeline.core.errors import LookupFileError
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact
 from pipeline.model.costs import leaf_schema
@@ -76,7 +79,24 @@ def _staging_view(con: duckdb.DuckDBPyConnection, table: str, folder: Path) -> N
     con.sql(_HIVE_SQL.format(columns=columns), params={"glob": glob}).create_view(table)
 
 
+def lookup_fault(file: Path) -> str | None:
+    """Why the cost lookup ``file`` cannot be read as the declared leaf table, in one line;
+    None when it can, or when there is none."""
+    if not file.is_file():
+        return None
+    try:
+        got = pq.read_schema(file)
+    except (OSError, pa.ArrowException) as exc:
+        return f"not a readable Parquet cost lookup ({' '.join(str(exc).split())})"
+    if not got.equals(leaf_schema()):
+        return "schema differs from the declared costs leaf table"
+    return None
+
+
 def _costs_view(con: duckdb.DuckDBPyConnection, file: Path) -> None:
+    fault = lookup_fault(file)
+    if fault is not None:
+        raise LookupFileError(f"{file}: {fault}; `sitcost train` writes it again")
     if file.is_file():
         con.sql(_FILE_SQL, params={"file": str(file)}).create_view("costs")
     else:

@@ -1,6 +1,8 @@
 """The ``grid`` command: list maps, run the benchmark protocol, print its summary, play one episode.
 
-``register(sub)`` adds ``grid`` to the project's CLI; ``python -m pipeline.grid.cli`` runs it alone.
+``register(sub)`` adds ``grid`` to the project's CLI as pipeline.interfaces.commands describes:
+its subcommands and their options when ``grid`` is given, the testbed's modules when one runs.
+``python -m pipeline.grid.cli`` runs it alone.
 """
 
 from __future__ import annotations
@@ -10,20 +12,18 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import orjson
 
 from pipeline.core.atomic import write_json
 from pipeline.core.errors import SitcostError
-from pipeline.grid.env import ENV_VERSION, HORIZON, RADIUS, Instance
-from pipeline.grid.folders import GRID_BENCH, GRID_REPORT, GridPaths, grid_paths
-from pipeline.grid.learned import learn_priors, learning_traces
-from pipeline.grid.maps import SCALED_MAPS, GridMap, select_maps
-from pipeline.grid.protocol import run_episode, run_protocol, summary
-from pipeline.grid.registry import planner_names
-from pipeline.grid.results import FORGETTING_RULE, build_report
-from pipeline.grid.tracing import record_episode
+
+if TYPE_CHECKING:
+    from pipeline.grid.folders import GridPaths
+    from pipeline.grid.maps import GridMap
+
+__all__ = ["main", "parse_int_list", "parse_seeds", "register"]
 
 DEFAULT_KS = "0,25,...,200"
 
@@ -56,6 +56,8 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def parse_names(text: str) -> list[str]:
+    from pipeline.grid.registry import planner_names
+
     names = [n.strip() for n in text.split(",") if n.strip()]
     unknown = [n for n in names if n not in planner_names()]
     if unknown or not names:
@@ -100,6 +102,8 @@ def summary_text(rows: Sequence[dict[str, Any]]) -> str:
 
 def folders(args: argparse.Namespace) -> GridPaths:
     """The grid folders of the data root of this invocation (``--data``, else the default)."""
+    from pipeline.grid.folders import grid_paths
+
     return grid_paths(getattr(args, "data", None))
 
 
@@ -116,6 +120,8 @@ def command_line() -> str:
 
 
 def _maps(args: argparse.Namespace) -> list[GridMap]:
+    from pipeline.grid.maps import select_maps
+
     return select_maps(args.maps, Path(args.maps_file))
 
 
@@ -127,6 +133,10 @@ def cmd_maps(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from pipeline.grid.env import ENV_VERSION
+    from pipeline.grid.protocol import run_protocol, summary
+    from pipeline.grid.results import FORGETTING_RULE
+
     t0 = time.monotonic()
     maps = _maps(args)
     out = _or(args.out, folders(args).episodes)
@@ -161,11 +171,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_summary(args: argparse.Namespace) -> int:
+    from pipeline.grid.protocol import summary
+
     print(summary_text(summary(_or(args.out, folders(args).episodes))))
     return 0
 
 
 def cmd_episode(args: argparse.Namespace) -> int:
+    from pipeline.grid.env import Instance
+    from pipeline.grid.protocol import run_episode
+    from pipeline.grid.tracing import record_episode
+
     maps = {m.name: m for m in _maps(args)}
     if args.map not in maps:
         raise SitcostError(f"no map {args.map!r} among --maps {args.maps}")
@@ -182,6 +198,10 @@ def cmd_episode(args: argparse.Namespace) -> int:
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
+    from pipeline.grid.env import ENV_VERSION
+    from pipeline.grid.learned import learn_priors, learning_traces
+    from pipeline.grid.maps import select_maps
+
     maps = _maps(args)
     where = folders(args)
     root = _or(args.data_root, where.learned_data)
@@ -202,6 +222,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from pipeline.grid.results import build_report
+
     where = folders(args)
     sections = {name: _or(getattr(args, name), where.evaluation(name)) for name, _ in SECTIONS}
     doc = build_report(
@@ -224,6 +246,8 @@ SECTIONS = (
 
 
 def _map_options(p: argparse.ArgumentParser, default: str) -> None:
+    from pipeline.grid.maps import SCALED_MAPS
+
     p.add_argument(
         "--maps",
         default=default,
@@ -238,6 +262,8 @@ def _map_options(p: argparse.ArgumentParser, default: str) -> None:
 
 
 def _episode_options(p: argparse.ArgumentParser) -> None:
+    from pipeline.grid.env import HORIZON, RADIUS
+
     p.add_argument("--horizon", type=int, default=HORIZON, help="T_max (default: %(default)s)")
     p.add_argument(
         "--radius", type=int, default=RADIUS, help="window radius R (default: %(default)s)"
@@ -245,8 +271,17 @@ def _episode_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``grid`` command and its subcommands to a subparsers object."""
+    """Add the ``grid`` command; its subcommands come when it is given (``add_options``)."""
     grid = sub.add_parser("grid", help="stochastic grid testbed", description=__doc__)
+    grid.set_defaults(fn=None, add_options=_grid_commands, reads_data=False)
+
+
+def _grid_commands(grid: argparse.ArgumentParser) -> None:
+    """The options and subcommands of ``grid``."""
+    from pipeline.grid.env import ENV_VERSION
+    from pipeline.grid.folders import GRID_BENCH, GRID_REPORT
+    from pipeline.grid.registry import planner_names
+
     grid.add_argument("--data", default=argparse.SUPPRESS,
                       help="data root; the grid's files go to <data>/grid/env<version>/ "
                       "(default: sitcost's --data, $SITCOST_DATA or data/default)")  # fmt: skip
@@ -335,9 +370,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``grid ...`` on its own (``python -m pipeline.grid.cli eval ...``)."""
-    parser = argparse.ArgumentParser(prog="sitcost")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["grid", *(sys.argv[1:] if argv is None else argv)])
+    parser = argparse.ArgumentParser(prog="sitcost grid", description=__doc__)
+    _grid_commands(parser)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return int(args.fn(args))
     except SitcostError as exc:

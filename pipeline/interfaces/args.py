@@ -1,5 +1,6 @@
 """Argument types of the command line: each turns text into a checked value or raises the
-one-line ArgumentTypeError that argparse prints after the option's name."""
+one-line ArgumentTypeError that argparse prints after the option's name; and ``site_time``,
+which turns a parsed time with an offset into the site's local time once the site is known."""
 
 from __future__ import annotations
 
@@ -7,6 +8,18 @@ import argparse
 import math
 from collections.abc import Callable
 from datetime import datetime
+
+from pipeline.core.paths import safe_trace_id
+
+__all__ = [
+    "finite_positive",
+    "positive_int",
+    "probability_arg",
+    "safe_name",
+    "site_time",
+    "when_arg",
+    "whole_number",
+]
 
 
 def whole_number(minimum: int) -> Callable[[str], int]:
@@ -50,10 +63,33 @@ def finite_positive(text: str) -> float:
 
 
 def when_arg(text: str) -> datetime:
-    """A local time, ISO 8601 (2024-03-06T12:15)."""
+    """A time, ISO 8601: the site's local time (2024-03-06T12:15, naive), or an instant with
+    its UTC offset (2024-03-06T12:15Z, 2024-03-06T12:15+05:00, aware) that ``site_time``
+    converts to the site's local time."""
     try:
         return datetime.fromisoformat(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(
             f"{text!r} is not an ISO 8601 local time like 2024-03-06T12:15 ({exc})"
         ) from None
+
+
+def site_time(when: datetime, timezone: str) -> datetime:
+    """The naive local wall-clock time at a site in IANA zone ``timezone``: ``when`` itself
+    when naive (already local), else the same instant on the site's clock."""
+    if when.tzinfo is None:
+        return when
+    from pipeline.model.clock import zone
+
+    return when.astimezone(zone(timezone)).replace(tzinfo=None)
+
+
+def safe_name(text: str) -> str:
+    """A name that may become a file name: 1-80 characters of ``A-Za-z0-9_.-``, not ``.`` or
+    ``..`` (the rule of trace ids, pipeline.core.paths)."""
+    if safe_trace_id(text) != text:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a safe name: 1-80 characters of A-Z a-z 0-9 _ . - "
+            "(no path separators, not . or ..)"
+        )
+    return text

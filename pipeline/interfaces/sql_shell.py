@@ -12,21 +12,19 @@ dataset's world files (which corridor an arc is in). Two locks keep it read-only
   refuses read_csv('/etc/passwd'), COPY, ATTACH, INSTALL/LOAD and any SET that would undo it.
 
 Results print as an aligned text table (the first ``max_rows``), or go whole to a CSV or Parquet
-file, written by this process (DuckDB may not write files).
+file outside the data root, written by this process (DuckDB may not write files).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
 import select
 import signal
-import sys
 import threading
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -36,13 +34,28 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from pipeline.core import paths
 from pipeline.core.atomic import replacing
-from pipeline.core.errors import QueryRefused, SitcostError, WorldSpecError
+from pipeline.core.errors import QueryRefused, SitcostError, UsageError, WorldSpecError
 from pipeline.core.paths import DataPaths
-from pipeline.formats import compact, db
-from pipeline.interfaces.args import finite_positive, whole_number
+from pipeline.formats import db
 from pipeline.model.world import parse_world
+
+__all__ = [
+    "ALLOWED",
+    "HELP",
+    "MAX_ROWS",
+    "QueryFailed",
+    "Result",
+    "execute",
+    "export_sql",
+    "format_table",
+    "open_readonly",
+    "output_file",
+    "run_sql",
+    "shell",
+    "statements",
+    "tty_lines",
+]
 
 MAX_ROWS = 40
 ALLOWED = "SELECT, EXPLAIN <query>, DESCRIBE, SHOW, SUMMARIZE, PRAGMA table_info/show_tables"
@@ -84,13 +97,13 @@ class QueryFailed(SitcostError):
 
 
 # ------------------------------------------------------------------------------ the connection
-def table_folders(dp: DataPaths) -> list[Path]:
+def _table_folders(dp: DataPaths) -> list[Path]:
     """The folders the shell may read: every table's staging folder, the compacted layer that
     db.connect's views read, and the models folder."""
     return [getattr(dp, t) for t in db.PARTITIONED] + [dp.compact, dp.models]
 
 
-def arcs_table(dp: DataPaths) -> pa.Table:
+def _arcs_table(dp: DataPaths) -> pa.Table:
     """The arcs of every world attached to the dataset's traces: world, arc, ends, type,
     corridor, length (m); what events.arc means on the map."""
     rows: list[dict[str, Any]] = []
@@ -135,8 +148,8 @@ def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
     """
     root = DataPaths(dp.root.resolve())
     con = db.connect(root)
-    con.from_arrow(arcs_table(root)).create("arcs")
-    dirs = [str(p) + os.sep for p in table_folders(root)]
+    con.from_arrow(_arcs_table(root)).create("arcs")
+    dirs = [str(p) + os.sep for p in _table_folders(root)]
     con.execute("set allowed_directories = $dirs", {"dirs": dirs})
     con.execute("set enable_external_access = false")
     con.execute("set lock_configuration = true")
@@ -163,7 +176,7 @@ def _query_nodes(tree: object, acc: set[str]) -> set[str]:
     return acc
 
 
-def tree_refusal(query: str) -> str | None:
+def _tree_refusal(query: str) -> str | None:
     """Why a statement that parses as a SELECT may not run: a writing node anywhere in its tree
     (``WITH t AS (DELETE ... RETURNING *) SELECT ...``), or a tree DuckDB cannot serialise."""
     con = duckdb.connect(":memory:")
@@ -182,13 +195,13 @@ def tree_refusal(query: str) -> str | None:
     return None
 
 
-def refusal(stmt: Any) -> str | None:
+def _refusal(stmt: Any) -> str | None:
     """Why a parsed statement may not run, or None when it is a read-only query.
 
     A SELECT is checked down its whole tree (CTEs, subqueries), not only at the top."""
     kind = stmt.type.name
     if kind == "SELECT":
-        return tree_refusal(stmt.query)
+        return _tree_refusal(stmt.query)
     if kind == "EXPLAIN":
         inner = _EXPLAIN.sub("", stmt.query, count=1)
         try:
@@ -198,7 +211,7 @@ def refusal(stmt: Any) -> str | None:
         bad = [s for s in parsed if s.type.name != "SELECT"]
         if bad:
             return f"EXPLAIN of an {bad[0].type.name} statement"
-        return next((w for w in (tree_refusal(s.query) for s in parsed) if w), None)
+        return next((w for w in (_tree_refusal(s.query) for s in parsed) if w), None)
     if kind == "PRAGMA":
         m = _PRAGMA.match(stmt.query)
         name = m.group(1).lower() if m else "?"
@@ -213,7 +226,7 @@ def statements(con: duckdb.DuckDBPyConnection, sql: str) -> list[Any]:
     except duckdb.Error as exc:
         raise QueryFailed(_one_line(exc)) from exc
     for stmt in parsed:
-        why = refusal(stmt)
+        why = _refusal(stmt)
         if why is not None:
             raise QueryRefused(f"refused: {why}; this shell is read-only (allowed: {ALLOWED})")
     return list(parsed)
@@ -255,7 +268,7 @@ def _on_ctrl_c(con: duckdb.DuckDBPyConnection) -> Iterator[threading.Event]:
     def watch() -> None:
         while not done.is_set():
             ready, _, _ = select.select([r], [], [], 0.1)
-            if ready and os.read(r, 64):
+            if ready and os.read(r, 64) and not done.is_set():
                 hit.set()
             # again every 0.1 s until the block ends: an interrupt that lands before DuckDB
             # has started the query is lost
@@ -272,13 +285,15 @@ def _on_ctrl_c(con: duckdb.DuckDBPyConnection) -> Iterator[threading.Event]:
         done.set()
         signal.set_wakeup_fd(old_fd)
         signal.signal(signal.SIGINT, old_handler)
+        with suppress(BlockingIOError):
+            os.write(w, b"\0")  # wakes the watcher now, not at its next 0.1 s poll
         watcher.join()
         os.close(r)
         os.close(w)
 
 
 @contextmanager
-def stoppable(con: duckdb.DuckDBPyConnection, timeout: float | None) -> Iterator[None]:
+def _stoppable(con: duckdb.DuckDBPyConnection, timeout: float | None) -> Iterator[None]:
     """Run a query that stops on Ctrl-C or after ``timeout`` seconds (a timer calls DuckDB's
     interrupt); either way QueryFailed, one line, and the connection stays usable."""
     done = threading.Event()
@@ -317,7 +332,7 @@ def execute(
 ) -> Result:
     """Run one checked statement; refusals by DuckDB's own locks become QueryRefused."""
     try:
-        with stoppable(con, timeout):
+        with _stoppable(con, timeout):
             res = con.execute(stmt)
             cols = tuple(d[0] for d in res.description or ())
             rows = res.fetchmany(max_rows + 1) if cols else []
@@ -332,12 +347,12 @@ def execute(
     return Result(cols, rows[:max_rows], len(rows) > max_rows)
 
 
-def arrow_result(
+def _arrow_result(
     con: duckdb.DuckDBPyConnection, stmt: Any, timeout: float | None = None
 ) -> pa.Table:
     """The whole answer of one checked statement as an Arrow table."""
     try:
-        with stoppable(con, timeout):
+        with _stoppable(con, timeout):
             table: pa.Table = con.sql(stmt.query).to_arrow_table()
     except duckdb.PermissionException as exc:
         raise QueryRefused(f"refused: {_one_line(exc)}") from exc
@@ -387,7 +402,20 @@ def format_table(result: Result) -> str:
     return "\n".join(out)
 
 
-def write_result(table: pa.Table, out: Path, fmt: str) -> None:
+def output_file(file: Path, dp: DataPaths) -> Path:
+    """``file`` as an answer's destination; UsageError when it is inside the data root (an
+    answer written over a table or the lookup would break every later reader)."""
+    target = file.resolve()
+    root = dp.root.resolve()
+    inside = target == root or root in target.parents
+    if not inside and dp.root.exists():  # the same folder by another path (a bind mount)
+        inside = any(a.exists() and os.path.samefile(a, root) for a in target.parents)
+    if inside:
+        raise UsageError(f"{file}: inside the data root {dp.root}; write the answer elsewhere")
+    return file
+
+
+def _write_result(table: pa.Table, out: Path, fmt: str) -> None:
     """Write an answer as CSV or Parquet (zstd), atomically."""
     with replacing(out) as tmp:
         if fmt == "csv":
@@ -418,8 +446,8 @@ def export_sql(
     stmts = statements(con, sql)
     if len(stmts) != 1:
         raise QueryFailed(f"--{fmt} takes one statement, got {len(stmts)}")
-    table = arrow_result(con, stmts[0], timeout)
-    write_result(table, file, fmt)
+    table = _arrow_result(con, stmts[0], timeout)
+    _write_result(table, file, fmt)
     return int(table.num_rows)
 
 
@@ -430,7 +458,7 @@ Views: traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, cost
 .tables  list the views      .schema VIEW  its columns      .quit  leave"""
 
 
-def chunks(lines: Iterable[str]) -> Iterable[str]:
+def _chunks(lines: Iterable[str]) -> Iterable[str]:
     """Statements (or dot commands) from lines: SQL accumulates until a line ends with ';'."""
     buf: list[str] = []
     for raw in lines:
@@ -466,7 +494,7 @@ def _ident(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
-def _tty_lines(prompt: str = "sitcost> ") -> Iterable[str]:
+def tty_lines(prompt: str = "sitcost> ") -> Iterable[str]:
     import readline  # noqa: F401  (line editing and history for input())
 
     while True:
@@ -493,7 +521,7 @@ def shell(
     Returns 0, or 1 when some statement was refused or failed (for scripts fed on stdin).
     """
     failed = False
-    for chunk in chunks(lines):
+    for chunk in _chunks(lines):
         try:
             if chunk.startswith("."):
                 if not _dot(con, chunk, out):
@@ -504,82 +532,3 @@ def shell(
             print(f"sitcost sql: {exc}", file=err)
             failed = True
     return 1 if failed else 0
-
-
-# ------------------------------------------------------------------------------ the command
-def cmd_sql(args: argparse.Namespace) -> int:
-    """One query (printed, or written with --csv/--parquet), or the shell when none is given."""
-    dp = DataPaths(Path(args.data))
-    waiting = compact.pending(dp)
-    if waiting:  # the views read the last compacted version, which these changes are not in
-        print(
-            f"sitcost sql: {waiting} traces changed since the last compaction and are not in "
-            "the views yet: run `sitcost compact`",
-            file=sys.stderr,
-        )
-    con = open_readonly(dp)
-    try:
-        if args.query is None:
-            interactive = sys.stdin.isatty()
-            if interactive:
-                print(HELP, file=sys.stderr)
-            lines = _tty_lines() if interactive else sys.stdin
-            return shell(con, lines, sys.stdout, sys.stderr, args.max_rows, args.timeout)
-        if args.csv or args.parquet:
-            fmt, file = ("csv", args.csv) if args.csv else ("parquet", args.parquet)
-            n = export_sql(con, args.query, Path(file), fmt, args.timeout)
-            print(f"wrote {n} rows to {file}", file=sys.stderr)
-            return 0
-        run_sql(con, args.query, sys.stdout, args.max_rows, args.timeout)
-        return 0
-    finally:
-        con.close()
-
-
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``sql`` command to a subparsers object."""
-    p = sub.add_parser(
-        "sql",
-        help="read-only DuckDB SQL over the dataset's tables (a shell without QUERY)",
-        description="Run read-only SQL over views of every Parquet folder of the dataset at "
-        "--data (traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs) and "
-        "a table of the worlds' arcs (arcs). "
-        "Without QUERY: an interactive shell reading statements from stdin. Statements that "
-        "would write, or read outside the data folders, are refused.",
-    )
-    p.add_argument("query", nargs="?", help="SQL to run (default: read statements from stdin)")
-    out = p.add_mutually_exclusive_group()
-    out.add_argument("--csv", metavar="FILE", help="write the whole answer to a CSV file")
-    out.add_argument("--parquet", metavar="FILE", help="write the whole answer to a Parquet file")
-    p.add_argument(
-        "--max-rows",
-        type=whole_number(0),
-        default=MAX_ROWS,
-        help=f"rows printed per answer ({MAX_ROWS})",
-    )
-    p.add_argument(
-        "--timeout",
-        type=finite_positive,
-        help="stop a statement that runs longer than this, in seconds (default: none; "
-        "Ctrl-C stops one at any time)",
-    )
-    p.set_defaults(fn=cmd_sql)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pipeline.interfaces.sql_shell [--data D] sql ...``: the command without the full CLI."""
-    parser = argparse.ArgumentParser(prog="python -m pipeline.interfaces.sql_shell")
-    parser.add_argument("--data", default=str(paths.default_root()), help="data root")
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    args = parser.parse_args(argv)
-    try:
-        code: int = args.fn(args)
-        return code
-    except SitcostError as exc:
-        print(f"sitcost: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

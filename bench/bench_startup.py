@@ -1,0 +1,64 @@
+"""Start-up of the command line (issue 26): whole-process wall times, best of --repeat, of
+``sitcost --help``, ``sitcost sql "select 1"`` over a dataset and ``sitcost sql --help``,
+against ``python -c "import duckdb"`` in the same run (the ratio is what carries from one
+machine, or one load, to another). Target: each sitcost command under 0.5 s on an idle machine.
+Run: ``python bench/bench_startup.py [--data data/default] [--repeat 7]``; without a processed
+dataset at --data it uses an empty data root (no world files, no compacted layer to list).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine
+
+from pipeline.core.paths import REPO
+
+TARGET_S = 0.5
+
+
+def wall(cmd: list[str], repeat: int) -> float:
+    """The fastest of ``repeat`` wall-clock times of running ``cmd`` to its end, s."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(REPO / "data" / "default"), help="a processed dataset")
+    ap.add_argument("--repeat", type=int, default=7, help="runs of each command (best is kept)")
+    args = ap.parse_args()
+    print(machine())
+    sitcost = str(Path(sys.executable).parent / "sitcost")
+    with tempfile.TemporaryDirectory(prefix="bench-startup-") as empty:
+        data = Path(args.data)
+        if not (data / "compact").is_dir():
+            print(f"{data}: not a processed dataset; using an empty data root")
+            data = Path(empty)
+        commands = {
+            "python -c 'import duckdb'": [sys.executable, "-c", "import duckdb"],
+            "sitcost --help": [sitcost, "--help"],
+            "sitcost sql --help": [sitcost, "sql", "--help"],
+            'sitcost sql "select 1"': [sitcost, "--data", str(data), "sql", "select 1"],
+        }
+        wall(commands["sitcost --help"], 1)  # bytecode caches written, files in the page cache
+        times = {name: wall(cmd, args.repeat) for name, cmd in commands.items()}
+    base = times["python -c 'import duckdb'"]
+    for name, t in times.items():
+        verdict = "" if name.startswith("python") else ("  ok" if t < TARGET_S else "  SLOW")
+        print(f"  {name:28} {t:6.3f} s  ({t / base:4.1f}x import duckdb){verdict}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""Commands that hand the learned costs to ROS 2 tools: ``nav2`` (a Nav2 route-server graph)
+and ``scene`` (a Foxglove MCAP of the costs through a day)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pipeline.core.errors import SitcostError
+from pipeline.interfaces.args import site_time
+from pipeline.interfaces.commands.base import (
+    Subparsers,
+    command,
+    data_paths,
+    situation_options,
+    speed_option,
+    task_options,
+    world_option,
+)
+
+__all__ = ["register"]
+
+
+def _nav2_options(p: argparse.ArgumentParser) -> None:
+    situation_options(p)
+    p.add_argument("--out", required=True, help="output .geojson")
+    p.add_argument("--frame", default="map", help="frame of the node coordinates (map)")
+    p.add_argument(
+        "--overridable",
+        action="store_true",
+        help="let Nav2's edge scorer plugins re-score edges (default: use the file's cost)",
+    )
+
+
+def run_nav2(args: argparse.Namespace) -> int:
+    from pipeline.formats.catalog import dataset_world
+    from pipeline.interfaces.nav2 import route_graph_geojson, write_route_graph
+    from pipeline.model.costs import CostLookup, Situation
+
+    dp = data_paths(args)
+    world = dataset_world(dp, args.world)
+    s = Situation(site_time(args.when, world.timezone), args.speed, args.prior_arc, args.goal)
+    weights = CostLookup.load(dp.costs).weights(s, sorted(world.arcs)).weights
+    graph = route_graph_geojson(world, weights, args.speed, args.frame, args.overridable)
+    write_route_graph(Path(args.out), graph)
+    n_nodes = sum(f["geometry"]["type"] == "Point" for f in graph["features"])
+    print(f"wrote {args.out}: {n_nodes} nodes, {len(graph['features']) - n_nodes} directed edges")
+    return 0
+
+
+def _scene_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--day", required=True, help="local date at the site, YYYY-MM-DD")
+    p.add_argument("--every", type=int, default=15, help="minutes between scenes (15)")
+    speed_option(p)
+    task_options(p)
+    world_option(p)
+    p.add_argument("--out", required=True, help="output .mcap")
+
+
+def run_scene(args: argparse.Namespace) -> int:
+    from datetime import date
+
+    from pipeline.formats.catalog import dataset_world
+    from pipeline.interfaces.nav2 import scene_mcap, scene_messages
+    from pipeline.model.costs import CostLookup
+
+    dp = data_paths(args)
+    world = dataset_world(dp, args.world)
+    try:
+        day = date.fromisoformat(args.day)
+    except ValueError:
+        raise SitcostError(f"--day {args.day!r} is not YYYY-MM-DD") from None
+    msgs = scene_messages(
+        world, CostLookup.load(dp.costs), day, args.every, args.speed, args.goal, args.prior_arc
+    )
+    scene_mcap(Path(args.out), world, msgs)
+    print(f"wrote {args.out}: {len(msgs)} scenes of {world.name} on {day} ({world.timezone})")
+    return 0
+
+
+def register(sub: Subparsers) -> None:
+    """Add ``nav2`` and ``scene``."""
+    command(
+        sub,
+        "nav2",
+        "a situation's costs as a Nav2 route-server GeoJSON graph",
+        _nav2_options,
+        run_nav2,
+        reads_data=True,
+    )
+    command(
+        sub,
+        "scene",
+        "the route graph's learned costs through a day as a Foxglove MCAP scene",
+        _scene_options,
+        run_scene,
+        reads_data=True,
+    )
