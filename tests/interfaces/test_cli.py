@@ -1,24 +1,35 @@
-"""The `sitcost` command: bad arguments and a full disk get one line and a non-zero exit, never a
-traceback; long queries stop on Ctrl-C or a timeout."""
+"""The `sitcost` command: every command's options come with it, and only with it (start-up
+loads no stage); bad arguments, a full disk and a corrupt lookup get one line and a non-zero
+exit, never a traceback; times with an offset are the site's local time; long queries stop on
+Ctrl-C or a timeout."""
 
 from __future__ import annotations
 
+import argparse
 import io
+import json
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
+from datetime import datetime
 from pathlib import Path
+from zoneinfo import ZoneInfo
 
 import pytest
 
-from pipeline.core.paths import REPO, DataPaths
+from pipeline.core.paths import REPO, SHARED_DATA, DataPaths
+from pipeline.formats.catalog import dataset_world
 from pipeline.interfaces import sql_shell
-from pipeline.interfaces.cli import main
+from pipeline.interfaces.cli import build_parser, main
 from pipeline.interfaces.sql_shell import QueryFailed
+from pipeline.model.costs import TrainingSettings
+from pipeline.wiring.run import Settings
+from tests import lobby_events as le
 from tests.data import copy_raw
 
 LONG = "select count(*) from range(100000000000) as a, range(10) as b"
@@ -147,3 +158,184 @@ def test_the_shell_goes_on_after_a_timeout_and_a_bad_dot_command(
     assert "nosuch does not exist" in err.getvalue()
     assert "stopped: the query ran past --timeout 0.5 s" in err.getvalue()
     con.close()
+
+
+# ------------------------------------------------------------------ the parser and start-up
+def _commands(
+    parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()
+) -> list[tuple[str, ...]]:
+    """Every command and subcommand of ``parser`` (their options added, as when given)."""
+    out = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                add = sub.get_default("add_options")
+                if add is not None:
+                    sub.set_defaults(add_options=None)
+                    add(sub)
+                out += [(*prefix, name), *_commands(sub, (*prefix, name))]
+    return out
+
+
+COMMANDS = _commands(build_parser())
+
+
+def test_the_commands_are_the_groups_commands() -> None:
+    top = {c[0] for c in COMMANDS}
+    assert {"process", "train", "costs", "plan", "nav2", "scene", "sql", "report"} <= top
+    assert {("world", "import"), ("grid", "eval"), ("grid", "episode")} <= set(COMMANDS)
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
+def test_every_command_has_its_help(
+    capsys: pytest.CaptureFixture[str], command: tuple[str, ...]
+) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main([*command, "--help"])
+    out = capsys.readouterr().out
+    assert exit_.value.code == 0 and out.startswith(f"usage: sitcost {' '.join(command)}")
+
+
+def test_option_defaults_are_the_settings_defaults() -> None:
+    stage, training = Settings(), TrainingSettings()
+    got = build_parser().parse_args(["process"])
+    assert (got.threshold, got.blame) == (stage.threshold, stage.blame.value)
+    got = build_parser().parse_args(["train"])
+    assert (
+        TrainingSettings(
+            got.min_events, got.one_se, got.half_life_days, got.seed, got.folds, got.prior
+        )
+        == training
+    )
+
+
+def _modules_after(code: str) -> list[str]:
+    """The heavy libraries a fresh interpreter holds after running ``code``."""
+    probe = (
+        f"{code}\nimport sys, json\n"
+        "print(json.dumps(sorted(m for m in ('numba', 'sklearn', 'polars', 'scipy') "
+        "if m in sys.modules)))"
+    )
+    got = subprocess.run(
+        [sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    loaded: list[str] = json.loads(got.stdout.splitlines()[-1])
+    return loaded
+
+
+def test_the_cli_and_its_help_load_no_heavy_library() -> None:
+    assert _modules_after("import pipeline.interfaces.cli") == []
+    help_ = (
+        "from pipeline.interfaces.cli import main\n"
+        "import contextlib, io\n"
+        "with contextlib.suppress(SystemExit), contextlib.redirect_stdout(io.StringIO()):\n"
+        "    main(['--help'])"
+    )
+    assert _modules_after(help_) == []
+    # a command loads what it runs, not what the other commands need
+    sql = "from pipeline.interfaces.cli import build_parser\nbuild_parser().parse_args(['sql', 'select 1'])"
+    assert not {"numba", "sklearn", "scipy"} & set(_modules_after(sql))
+
+
+# ------------------------------------------------------------------ issue 28: hostile input
+@pytest.fixture(scope="module")
+def lobby(small_dataset: DataPaths, tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """The six processed traces (their world, wean-lobby) and the lobby events, trained by
+    `sitcost train`."""
+    root = tmp_path_factory.mktemp("cli") / "lobby"
+    shutil.copytree(small_dataset.root, root, ignore=shutil.ignore_patterns("raw"))
+    dp = le.write_dataset(root)
+    assert main(["--data", str(root), "train"]) == 0
+    return dp
+
+
+def _costs(capsys: pytest.CaptureFixture[str], dp: DataPaths, when: str) -> dict[str, object]:
+    assert main(["--data", str(dp.root), "costs", "--when", when, "--json"]) == 0
+    doc: dict[str, object] = json.loads(capsys.readouterr().out)
+    return doc
+
+
+def test_a_time_with_an_offset_is_the_sites_local_time(
+    lobby: DataPaths, capsys: pytest.CaptureFixture[str]
+) -> None:
+    zone = ZoneInfo(dataset_world(lobby).timezone)
+    local = datetime(2025, 3, 12, 12, 15)  # a Wednesday, in the lobby's lunch crowd
+    instant = local.replace(tzinfo=zone)
+    as_utc = instant.astimezone(ZoneInfo("UTC")).strftime("%Y-%m-%dT%H:%MZ")
+    as_plus5 = instant.astimezone(ZoneInfo("Asia/Karachi")).isoformat(timespec="minutes")
+    want = _costs(capsys, lobby, local.isoformat(timespec="minutes"))
+    assert _costs(capsys, lobby, as_utc) == want
+    assert _costs(capsys, lobby, as_plus5) == want
+    # the same digits without the offset are another local time: the offset was not dropped
+    assert _costs(capsys, lobby, as_utc.removesuffix("Z")) != want
+
+
+def test_a_corrupt_lookup_is_one_line_and_train_writes_it_again(
+    lobby: DataPaths, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root = tmp_path / "d"
+    shutil.copytree(lobby.root, root)
+    dp = DataPaths(root)
+    good = dp.costs.read_bytes()
+    for junk in (b"x,y\n", good[: len(good) // 2]):
+        dp.costs.write_bytes(junk)
+        for command in (
+            ["sql", "select count(*) from events"],
+            ["costs", "--when", "2025-03-12T12:15"],
+            ["report", "--out", str(tmp_path / "report")],
+        ):
+            code, err = _run(capsys, "--data", str(root), *command)
+            assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+            assert err.startswith(f"sitcost: {dp.costs}: not a readable Parquet cost lookup")
+    assert main(["--data", str(root), "train"]) == 0
+    assert "not a readable Parquet cost lookup" in capsys.readouterr().err
+    assert dp.costs.read_bytes() == good  # the same training, the same lookup
+    code, err = _run(capsys, "--data", str(root), "sql", "select count(*) from costs")
+    assert code == 0 and err == ""
+
+
+def test_sql_output_inside_the_data_root_is_refused(
+    small_dataset: DataPaths, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    link = tmp_path / "link"
+    link.symlink_to(small_dataset.root.resolve())
+    for out in (small_dataset.events / "x.csv", link / "models" / "costs.parquet", link):
+        code, err = _run(
+            capsys, "--data", str(small_dataset.root), "sql", "select 'x'", "--parquet", str(out)
+        )
+        assert code == 2 and err.count("\n") == 1, err
+        assert (
+            err
+            == f"sitcost: {out}: inside the data root {small_dataset.root}; write the answer elsewhere\n"
+        )
+    assert not (small_dataset.events / "x.csv").exists()
+    assert not small_dataset.costs.exists()
+    code, _ = _run(
+        capsys,
+        "--data",
+        str(small_dataset.root),
+        "sql",
+        "select 'x'",
+        "--csv",
+        str(tmp_path / "x.csv"),
+    )
+    assert code == 0 and (tmp_path / "x.csv").read_text() == '"\'x\'"\n"x"\n'
+
+
+def test_a_world_name_must_be_a_safe_name(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    graph = SHARED_DATA / "nav2" / "depot_graph.geojson"
+    if not graph.exists():
+        pytest.skip(f"{graph} not available")
+    out = tmp_path / "w.yaml"
+    for name in ("../../evil", "..", "a/b", "x" * 81):
+        code, err = _run(capsys, "world", "import", str(graph), "--name", name, "--out", str(out))
+        assert code == 2 and err.count("\n") == 1 and "is not a safe name" in err, err
+    unsafe = tmp_path / "my site_graph.geojson"  # the default name is the file's stem
+    shutil.copy(graph, unsafe)
+    code, err = _run(capsys, "world", "import", str(unsafe), "--out", str(out))
+    assert code == 2 and err.endswith("give --name\n") and "'my site'" in err, err
+    assert not out.exists()
+    code, _ = _run(capsys, "world", "import", str(unsafe), "--name", "my-site", "--out", str(out))
+    assert code == 0 and "name: my-site" in out.read_text()

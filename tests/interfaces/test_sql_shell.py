@@ -30,12 +30,12 @@ def con(small_dataset: DataPaths) -> Iterator[duckdb.DuckDBPyConnection]:
 def sitcost_sql(
     dp: DataPaths, *args: str, stdin: str | None = None
 ) -> subprocess.CompletedProcess[str]:
-    """The command as a user runs it (the module's own entry point, as the CLI calls it)."""
+    """The command as a user runs it."""
     return subprocess.run(
         [
             sys.executable,
             "-m",
-            "pipeline.interfaces.sql_shell",
+            "pipeline.interfaces.cli",
             "--data",
             str(dp.root),
             "sql",
