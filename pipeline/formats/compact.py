@@ -18,7 +18,8 @@ a whole table. Segment rows: the declared columns, ``trace``, and a TIMESTAMP(ns
 ``<x>_utc`` of every int64 ``<x>_ns`` column; sorted by trace (staging order within a trace), in
 row groups of ROW_GROUP rows whose statistics let a one-trace filter skip the others.
 
-A compaction writes its new segments first and replaces current.json last: killed before that,
+The version pointer and what it lists are read by pipeline.formats.versions (no Parquet
+library: what a reader needs to open the views). A compaction writes its new segments first and replaces current.json last: killed before that,
 it leaves the previous version whole and the dirty marks in place (the next one redoes the
 work). Files that neither the current nor the previous version lists are removed after a commit,
 so a reader that opened the previous version a moment ago still finds its files.
@@ -45,11 +46,17 @@ from pipeline.core import tables
 from pipeline.core.atomic import write_atomic
 from pipeline.core.errors import SchemaError
 from pipeline.core.paths import DataPaths
+from pipeline.formats.versions import FORMAT as FORMAT
+from pipeline.formats.versions import TABLES as TABLES
+from pipeline.formats.versions import Leaf as Leaf
+from pipeline.formats.versions import Version as Version
+from pipeline.formats.versions import current_file as current_file
+from pipeline.formats.versions import pending as pending
+from pipeline.formats.versions import read_version as read_version
+from pipeline.formats.versions import table_files as table_files
 
-TABLES = ("traces", "steps", "beliefs", "truth", "viterbi", "events", "recoveries", "rejects")
 LEAF_TRACES = 2000
 ROW_GROUP = 65536
-FORMAT = 1
 _END = "\0"
 _TAKEN = ".taken-"
 
@@ -70,83 +77,6 @@ def segment_schema(table: str) -> pa.Schema:
     fields = [*tables.schema(table), pa.field("trace", pa.string())]
     fields += [pa.field(u, pa.timestamp("ns", tz="UTC")) for u in utc_columns(table).values()]
     return pa.schema(fields)
-
-
-# ------------------------------------------------------------------------------ versions
-@dataclass(frozen=True)
-class Leaf:
-    """One leaf of a version: its trace count, index file and a segment per table with rows
-    (paths relative to ``compact/``)."""
-
-    traces: int
-    index: str
-    files: dict[str, str]
-
-
-@dataclass(frozen=True)
-class Version:
-    number: int
-    leaf_traces: int
-    leaves: dict[str, Leaf]  # trie prefix -> leaf
-    previous: tuple[str, ...] = ()  # files only the previous version lists (kept one round)
-
-    def files(self, table: str) -> list[str]:
-        """The table's segments (relative to ``compact/``) in trace order."""
-        return [lf.files[table] for _, lf in sorted(self.leaves.items()) if table in lf.files]
-
-    def listed(self) -> set[str]:
-        return {f for lf in self.leaves.values() for f in (lf.index, *lf.files.values())}
-
-    def to_json(self) -> bytes:
-        doc = {
-            "format": FORMAT,
-            "version": self.number,
-            "leaf_traces": self.leaf_traces,
-            "leaves": {
-                p: {"traces": lf.traces, "index": lf.index, "files": lf.files}
-                for p, lf in sorted(self.leaves.items())
-            },
-            "previous": sorted(self.previous),
-        }
-        return orjson.dumps(doc, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS)
-
-
-def current_file(dp: DataPaths) -> Path:
-    return dp.compact / "current.json"
-
-
-def read_version(dp: DataPaths) -> Version | None:
-    """The committed version, or None before the first compaction."""
-    path = current_file(dp)
-    if not path.exists():
-        return None
-    try:
-        doc = orjson.loads(path.read_bytes())
-        if doc["format"] != FORMAT:
-            raise SchemaError(f"{path}: compacted-layer format {doc['format']}, expected {FORMAT}")
-        return Version(
-            number=int(doc["version"]),
-            leaf_traces=int(doc["leaf_traces"]),
-            leaves={
-                p: Leaf(int(lf["traces"]), str(lf["index"]), dict(lf["files"]))
-                for p, lf in doc["leaves"].items()
-            },
-            previous=tuple(doc.get("previous", ())),
-        )
-    except (orjson.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise SchemaError(f"{path}: malformed version pointer ({exc})") from exc
-
-
-def table_files(dp: DataPaths, table: str, version: Version | None = None) -> list[Path]:
-    """Absolute paths of a table's segments in the committed (or given) version."""
-    v = read_version(dp) if version is None else version
-    return [] if v is None else [dp.compact / f for f in v.files(table)]
-
-
-def pending(dp: DataPaths) -> int:
-    """How many traces changed in staging since the last commit (dirty marks)."""
-    d = dp.compact / "dirty"
-    return sum(1 for _ in os.scandir(d)) if d.is_dir() else 0
 
 
 def traces(dp: DataPaths) -> list[str]:

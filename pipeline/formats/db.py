@@ -7,25 +7,28 @@ TIMESTAMP twins ``*_utc`` of the ``*_ns`` columns. Every table gets a view, also
 rows yet: then an empty relation of that schema, so that a query over a young dataset returns no
 rows instead of failing on a missing table. Paths reach DuckDB as bound parameters, never
 formatted into SQL text; the session time zone is UTC, so timestamps print the same everywhere.
+Opening the compacted layer's views reads JSON and Parquet footers only (no Arrow or Polars in
+this process unless a table is empty or a query result is asked for as a frame).
 """
 
 from __future__ import annotations
 
+import json
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import duckdb
-import polars as pl
-import pyarrow as pa
-import pyarrow.parquet as pq
 
-from pipeline.core import paths, tables
+from pipeline.core import paths
 from pipeline.core.errors import LookupFileError
 from pipeline.core.paths import DataPaths
-from pipeline.formats import compact
-from pipeline.model.costs import leaf_schema
+from pipeline.formats import versions
 
-PARTITIONED = compact.TABLES
+if TYPE_CHECKING:
+    import polars as pl
+
+PARTITIONED = versions.TABLES
 LAYERS = ("compacted", "staging")
 STAGING = ("stg_traversals",)  # views over the tables, one sql/<name>.sql each
 
@@ -44,10 +47,10 @@ def connect(dp: DataPaths, layer: str = "compacted") -> duckdb.DuckDBPyConnectio
         raise ValueError(f"layer {layer!r}: expected one of {LAYERS}")
     con = duckdb.connect(":memory:")
     con.execute("set TimeZone = 'UTC'")
-    version = compact.read_version(dp) if layer == "compacted" else None
+    version = versions.read_version(dp) if layer == "compacted" else None
     for table in PARTITIONED:
         if layer == "compacted":
-            files = compact.table_files(dp, table, version) if version is not None else []
+            files = versions.table_files(dp, table, version) if version is not None else []
             _files_view(con, table, files)
         else:
             _staging_view(con, table, getattr(dp, table))
@@ -61,12 +64,44 @@ def _files_view(con: duckdb.DuckDBPyConnection, table: str, files: list[Path]) -
     if files:
         con.sql(_FILES_SQL, params={"files": [str(f) for f in files]}).create_view(table)
     else:
-        con.from_arrow(compact.segment_schema(table).empty_table()).create_view(table)
+        _empty_view(con, table)
+
+
+# DuckDB's names of the declared column types (pipeline.core.tables has their Arrow types)
+_DUCKDB_TYPES = {
+    "bool": "boolean",
+    "int8": "tinyint",
+    "int16": "smallint",
+    "int32": "integer",
+    "int64": "bigint",
+    "float32": "float",
+    "float64": "double",
+    "string": "varchar",
+    "list<int32>": "integer[]",
+    "list<string>": "varchar[]",
+}
+
+
+def _empty_view(con: duckdb.DuckDBPyConnection, table: str) -> None:
+    """A view of no rows with the columns of a compacted segment
+    (pipeline.formats.compact.segment_schema), made without Arrow."""
+    declared = _declared_columns(table)
+    cols = [f'null::{_DUCKDB_TYPES[t]} as "{c}"' for c, t in declared]
+    cols.append('null::varchar as "trace"')
+    cols += [  # the TIMESTAMP twins of the int64 *_ns columns (compact.utc_columns)
+        f'null::timestamptz_ns as "{c.removesuffix("_ns")}_utc"'
+        for c, t in declared
+        if c.endswith("_ns") and t == "int64"
+    ]
+    con.sql(f"select {', '.join(cols)} where false").create_view(table)
 
 
 def _staging_view(con: duckdb.DuckDBPyConnection, table: str, folder: Path) -> None:
+    from pipeline.core import tables
+    from pipeline.formats import compact
+
     if not any(folder.glob(f"trace=*/{tables.PART}")):
-        con.from_arrow(compact.segment_schema(table).empty_table()).create_view(table)
+        _empty_view(con, table)
         return
     columns = ", ".join(
         [f'"{c}"' for c in (*tables.schema(table).names, "trace")]
@@ -79,28 +114,50 @@ def _staging_view(con: duckdb.DuckDBPyConnection, table: str, folder: Path) -> N
     con.sql(_HIVE_SQL.format(columns=columns), params={"glob": glob}).create_view(table)
 
 
+@cache
+def _declared_columns(table: str) -> tuple[tuple[str, str], ...]:
+    """(name, type) of the columns of ``schemas/parquet/<table>.json`` (the Arrow schema is
+    pipeline.core.tables.schema)."""
+    doc = json.loads((paths.SCHEMAS / "parquet" / f"{table}.json").read_text())
+    return tuple((c["name"], c["type"]) for c in doc["columns"])
+
+
+def _open_lookup(
+    con: duckdb.DuckDBPyConnection, file: Path
+) -> tuple[duckdb.DuckDBPyRelation | None, str]:
+    """The cost lookup ``file`` as a relation, or None and why it cannot be read (one line)."""
+    try:
+        rel = con.sql(_FILE_SQL, params={"file": str(file)})
+    except duckdb.Error as exc:
+        return None, f"not a readable Parquet cost lookup ({' '.join(str(exc).split())})"
+    if tuple(rel.columns) != tuple(c for c, _ in _declared_columns("costs")):
+        return None, "columns differ from the declared costs leaf table"
+    return rel, ""
+
+
 def lookup_fault(file: Path) -> str | None:
-    """Why the cost lookup ``file`` cannot be read as the declared leaf table, in one line;
-    None when it can, or when there is none."""
+    """Why the cost lookup ``file`` cannot be read, in one line; None when it can, or when
+    there is none."""
     if not file.is_file():
         return None
+    con = duckdb.connect(":memory:")
     try:
-        got = pq.read_schema(file)
-    except (OSError, pa.ArrowException) as exc:
-        return f"not a readable Parquet cost lookup ({' '.join(str(exc).split())})"
-    if not got.equals(leaf_schema()):
-        return "schema differs from the declared costs leaf table"
-    return None
+        rel, fault = _open_lookup(con, file)
+    finally:
+        con.close()
+    return None if rel is not None else fault
 
 
 def _costs_view(con: duckdb.DuckDBPyConnection, file: Path) -> None:
-    fault = lookup_fault(file)
-    if fault is not None:
-        raise LookupFileError(f"{file}: {fault}; `sitcost train` writes it again")
-    if file.is_file():
-        con.sql(_FILE_SQL, params={"file": str(file)}).create_view("costs")
-    else:
+    if not file.is_file():
+        from pipeline.model.costs import leaf_schema
+
         con.from_arrow(leaf_schema().empty_table()).create_view("costs")
+        return
+    rel, fault = _open_lookup(con, file)
+    if rel is None:
+        raise LookupFileError(f"{file}: {fault}; `sitcost train` writes it again")
+    rel.create_view("costs")
 
 
 def sql_text(name: str) -> str:

@@ -58,6 +58,14 @@ class Subcommands(argparse._SubParsersAction):  # type: ignore[type-arg]
         super().__call__(parser, namespace, values, option_string)
 
 
+class _Version(argparse.Action):
+    """``--version``: the installed version, looked up only when asked for."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        print(f"sitcost {pipeline.__version__}")
+        parser.exit()
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with its errors on one line (``sitcost costs: argument --when: ...``) and
     subcommands whose options are added when they are given."""
@@ -78,7 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--version", action="version", version=f"sitcost {pipeline.__version__}")
+    p.add_argument(
+        "--version", action=_Version, nargs=0, help="show program's version number and exit"
+    )
     p.add_argument(
         "--data",
         default=str(paths.default_root()),

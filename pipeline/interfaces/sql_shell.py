@@ -27,18 +27,18 @@ from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import duckdb
-import pyarrow as pa
-import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 
 from pipeline.core.atomic import replacing
 from pipeline.core.errors import QueryRefused, SitcostError, UsageError, WorldSpecError
 from pipeline.core.paths import DataPaths
 from pipeline.formats import db
 from pipeline.model.world import parse_world
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 __all__ = [
     "ALLOWED",
@@ -103,41 +103,43 @@ def _table_folders(dp: DataPaths) -> list[Path]:
     return [getattr(dp, t) for t in db.PARTITIONED] + [dp.compact, dp.models]
 
 
-def _arcs_table(dp: DataPaths) -> pa.Table:
-    """The arcs of every world attached to the dataset's traces: world, arc, ends, type,
-    corridor, length (m); what events.arc means on the map."""
-    rows: list[dict[str, Any]] = []
+# the arcs table's columns and DuckDB types; length is a float: an imported site's arcs are not
+# whole metres
+_ARCS = {
+    "world": "varchar",
+    "world_hash": "varchar",
+    "arc": "integer",
+    "from_node": "varchar",
+    "to_node": "varchar",
+    "type": "varchar",
+    "corridor": "varchar",
+    "length_m": "double",
+}
+
+
+def _arcs_columns(dp: DataPaths) -> dict[str, list[Any]]:
+    """The arcs of every world attached to the dataset's traces, column by column: world,
+    arc, ends, type, corridor, length (m); what events.arc means on the map."""
+    cols: dict[str, list[Any]] = {c: [] for c in _ARCS}
     for spec in sorted(dp.worlds.glob("*.yaml")) if dp.worlds.is_dir() else []:
         try:
             w = parse_world(spec.read_text(), str(spec))
         except (WorldSpecError, OSError, UnicodeDecodeError):
             continue  # a grid map, or a file no trace can use: never a reason to refuse SQL
-        rows += [
-            {
-                "world": w.name,
-                "world_hash": spec.stem,
-                "arc": a.id,
-                "from_node": a.u,
-                "to_node": a.v,
-                "type": a.type,
-                "corridor": a.corridor,
-                "length_m": a.length,
-            }
-            for a in sorted(w.arcs.values(), key=lambda a: a.id)
-        ]
-    schema = pa.schema(
-        [
-            ("world", pa.string()),
-            ("world_hash", pa.string()),
-            ("arc", pa.int32()),
-            ("from_node", pa.string()),
-            ("to_node", pa.string()),
-            ("type", pa.string()),
-            ("corridor", pa.string()),
-            ("length_m", pa.float64()),  # float: an imported site's arcs are not whole metres
-        ]
-    )
-    return pa.Table.from_pylist(rows, schema=schema)
+        for a in sorted(w.arcs.values(), key=lambda a: a.id):
+            row = (w.name, spec.stem, a.id, a.u, a.v, a.type, a.corridor, a.length)
+            for c, v in zip(cols.values(), row, strict=True):
+                c.append(v)
+    return cols
+
+
+def _create_arcs(con: duckdb.DuckDBPyConnection, dp: DataPaths) -> None:
+    """The table ``arcs`` (_ARCS) of the dataset's worlds."""
+    con.execute(f"create table arcs ({', '.join(f'{c} {t}' for c, t in _ARCS.items())})")
+    cols = _arcs_columns(dp)
+    if cols["arc"]:
+        values = ", ".join(f"unnest(${c}::{t}[])" for c, t in _ARCS.items())
+        con.execute(f"insert into arcs select {values}", cols)
 
 
 def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
@@ -148,7 +150,7 @@ def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
     """
     root = DataPaths(dp.root.resolve())
     con = db.connect(root)
-    con.from_arrow(_arcs_table(root)).create("arcs")
+    _create_arcs(con, root)
     dirs = [str(p) + os.sep for p in _table_folders(root)]
     con.execute("set allowed_directories = $dirs", {"dirs": dirs})
     con.execute("set enable_external_access = false")
@@ -417,6 +419,9 @@ def output_file(file: Path, dp: DataPaths) -> Path:
 
 def _write_result(table: pa.Table, out: Path, fmt: str) -> None:
     """Write an answer as CSV or Parquet (zstd), atomically."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
     with replacing(out) as tmp:
         if fmt == "csv":
             pacsv.write_csv(table, tmp)

@@ -10,12 +10,13 @@ them with the zone ``UTC`` gives back exactly the features they had.
 from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
+from typing import TYPE_CHECKING
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
-import numpy as np
-import polars as pl
-
 from pipeline.core.errors import SitcostError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 # The zone of traces and worlds that name none (the pre-time-zone convention: naive = UTC).
 DEFAULT_ZONE = "UTC"
@@ -70,6 +71,10 @@ def local_fields(t_ns: np.ndarray, tz: str) -> dict[str, np.ndarray]:
     ``day_of_week`` (int8, 0 = Sunday as in the paper's tables), ``year``, ``month``, ``date``
     (int16/int8/int8, local calendar date).
     """
+    # here, not at the top: a world spec's reader (and the SQL shell) needs only zone()
+    import numpy as np
+    import polars as pl
+
     zone(tz)
     s = pl.Series("t", np.asarray(t_ns, dtype=np.int64))
     local = pl.from_epoch(s, time_unit="ns").dt.replace_time_zone("UTC").dt.convert_time_zone(tz)

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import duckdb
 import numpy as np
 import polars as pl
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from pipeline.core import tables
+from pipeline.core.errors import LookupFileError
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.model.costs import FEATURES, leaf_schema
@@ -39,9 +43,13 @@ def test_numeric_looking_trace_ids_stay_text(tmp_path: Path) -> None:
 
 def test_missing_folders_are_empty_views_of_the_declared_schema(tmp_path: Path) -> None:
     con = db.connect(DataPaths(tmp_path))
+    arrow = duckdb.connect(":memory:")
     for table in db.PARTITIONED:
         rel = con.sql(f"select * from {table}")
         assert rel.columns == compact.segment_schema(table).names
+        # the same column types as a segment's, made without Arrow
+        arrow.from_arrow(compact.segment_schema(table).empty_table()).create_view(table)
+        assert con.sql(f"describe {table}").fetchall() == arrow.sql(f"describe {table}").fetchall()
         assert rel.columns[: len(tables.schema(table)) + 1] == [
             *tables.schema(table).names,
             "trace",
@@ -90,3 +98,17 @@ def test_the_staging_view_keeps_traversals_with_a_weight(dp: DataPaths, tmp_path
     assert con.sql("select count(*) from stg_traversals").fetchall() == [(sum(le.COUNTS.values()),)]
     empty = db.connect(DataPaths(tmp_path))  # a young dataset: an empty view, not an error
     assert empty.sql("select count(*) from stg_traversals").fetchall() == [(0,)]
+
+
+def test_a_lookup_that_is_not_the_leaf_table_is_refused_in_one_line(tmp_path: Path) -> None:
+    dp = DataPaths(tmp_path)
+    dp.models.mkdir(parents=True)
+    assert db.lookup_fault(dp.costs) is None  # none yet: an empty view
+    pq.write_table(pa.table({"x": ["x"]}), dp.costs)  # what `sql --parquet` could once write
+    assert db.lookup_fault(dp.costs) == "columns differ from the declared costs leaf table"
+    dp.costs.write_bytes(b"PAR1 not really")
+    fault = db.lookup_fault(dp.costs)
+    assert fault is not None and fault.startswith("not a readable Parquet cost lookup (")
+    with pytest.raises(LookupFileError, match=r"`sitcost train` writes it again$") as err:
+        db.connect(dp)
+    assert "\n" not in str(err.value) and str(err.value).startswith(f"{dp.costs}: ")

@@ -35,13 +35,13 @@ def _sql_options(p: argparse.ArgumentParser) -> None:
 
 def run_sql(args: argparse.Namespace) -> int:
     """One query (printed, or written with --csv/--parquet), or the shell when none is given."""
-    from pipeline.formats import compact
+    from pipeline.formats.versions import pending
     from pipeline.interfaces import sql_shell
 
     dp = data_paths(args)
     fmt, file = ("csv", args.csv) if args.csv else ("parquet", args.parquet)
     out = sql_shell.output_file(Path(file), dp) if file else None
-    waiting = compact.pending(dp)
+    waiting = pending(dp)
     if waiting:  # the views read the last compacted version, which these changes are not in
         print(
             f"sitcost sql: {waiting} traces changed since the last compaction and are not in "
