@@ -1,7 +1,9 @@
 """Start-up of the command line (issue 26): whole-process wall times, best of --repeat, of
 ``sitcost --help``, ``sitcost sql "select 1"`` over a dataset and ``sitcost sql --help``,
 against ``python -c "import duckdb"`` in the same run (the ratio is what carries from one
-machine, or one load, to another). Target: each sitcost command under 0.5 s on an idle machine.
+machine, or one load, to another), and the CPU seconds (user + system) of the same runs: on a
+shared machine the wall time waits for the CPU, and the CPU time is close to what an idle
+machine's wall time would be. Target: each sitcost command under 0.5 s on an idle machine.
 Run: ``python bench/bench_startup.py [--data data/default] [--repeat 7]``; without a processed
 dataset at --data it uses an empty data root (no world files, no compacted layer to list).
 """
@@ -9,6 +11,7 @@ dataset at --data it uses an empty data root (no world files, no compacted layer
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import tempfile
@@ -23,14 +26,17 @@ from pipeline.core.paths import REPO
 TARGET_S = 0.5
 
 
-def wall(cmd: list[str], repeat: int) -> float:
-    """The fastest of ``repeat`` wall-clock times of running ``cmd`` to its end, s."""
-    best = float("inf")
+def wall(cmd: list[str], repeat: int) -> tuple[float, float]:
+    """The fastest of ``repeat`` runs of ``cmd`` to its end: (wall, CPU user + system), s."""
+    best, cpu = float("inf"), float("inf")
     for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
         best = min(best, time.perf_counter() - t0)
-    return best
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = min(cpu, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return best, cpu
 
 
 def main() -> int:
@@ -53,10 +59,13 @@ def main() -> int:
         }
         wall(commands["sitcost --help"], 1)  # bytecode caches written, files in the page cache
         times = {name: wall(cmd, args.repeat) for name, cmd in commands.items()}
-    base = times["python -c 'import duckdb'"]
-    for name, t in times.items():
+    base = times["python -c 'import duckdb'"][0]
+    for name, (t, cpu) in times.items():
         verdict = "" if name.startswith("python") else ("  ok" if t < TARGET_S else "  SLOW")
-        print(f"  {name:28} {t:6.3f} s  ({t / base:4.1f}x import duckdb){verdict}")
+        print(
+            f"  {name:28} {t:6.3f} s wall ({t / base:4.1f}x import duckdb), "
+            f"{cpu:6.3f} s CPU{verdict}"
+        )
     return 0
 
 
