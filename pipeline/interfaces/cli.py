@@ -4,6 +4,7 @@ each adding its commands; the Makefile only wires them together."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -114,6 +115,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SitcostError as exc:
         print(f"sitcost: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader left (`sitcost sql ... | head`): stop quietly, as cat does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's final flush
+        return 141  # 128 + SIGPIPE, what a shell reports for a writer the pipe stopped
     except OSError as exc:  # disk full, permission denied, ...: the machine's fault, not input
         where = f": {exc.filename}" if exc.filename else ""
         text = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__

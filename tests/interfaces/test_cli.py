@@ -124,6 +124,23 @@ def test_a_full_disk_is_one_line(small_dataset: DataPaths, small_raw: Path, tmp_
     assert not (root / "rejects").exists() or not list((root / "rejects").rglob("*.parquet"))
 
 
+def test_a_reader_that_leaves_the_pipe_gets_no_error(small_dataset: DataPaths) -> None:
+    query = "select * from range(1000000)"
+    cmd = [sys.executable, "-m", "pipeline.interfaces.cli", "--data", str(small_dataset.root)]
+    with subprocess.Popen(
+        [*cmd, "sql", query, "--max-rows", "1000000"],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    ) as proc:
+        assert proc.stdout is not None and proc.stderr is not None
+        assert proc.stdout.readline().strip() == "range"  # as `| head -1` reads it
+        proc.stdout.close()
+        err = proc.stderr.read()
+        assert proc.wait(timeout=60) == 141 and err == ""
+
+
 def test_ctrl_c_stops_a_long_query(small_dataset: DataPaths) -> None:
     con = sql_shell.open_readonly(small_dataset)
     (stmt,) = sql_shell.statements(con, LONG)
