@@ -1,12 +1,10 @@
 """Ad hoc, read-only DuckDB SQL over a dataset's Parquet folders (``sitcost sql``).
 
-The connection is pipeline.formats.db.connect's in-memory DuckDB with one view per table (traces, steps,
-beliefs, truth, viterbi, events, recoveries, rejects, costs), plus a table ``arcs`` of the
-dataset's world files (which corridor an arc is in). Two locks keep it read-only:
+The connection is pipeline.formats.db.connect's in-memory DuckDB with one view per table
+(traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs), plus a table
+``arcs`` of the dataset's world files (which corridor an arc is in). Two locks keep it read-only:
 
-- every statement is parsed by DuckDB first (``extract_statements``) and only queries run:
-  SELECT (with DESCRIBE, SHOW, SUMMARIZE, FROM-first and VALUES, which parse as SELECT),
-  EXPLAIN of a query, and the catalog PRAGMAs (table_info, show_tables, ...);
+- every statement is checked before it runs (pipeline.interfaces.sql_check: only queries);
 - after the views exist, ``allowed_directories`` is set to the dataset's table folders,
   ``enable_external_access`` is turned off and ``lock_configuration`` on, so DuckDB itself
   refuses read_csv('/etc/passwd'), COPY, ATTACH, INSTALL/LOAD and any SET that would undo it.
@@ -17,9 +15,7 @@ file outside the data root, written by this process (DuckDB may not write files)
 
 from __future__ import annotations
 
-import json
 import os
-import re
 import select
 import signal
 import threading
@@ -35,16 +31,15 @@ from pipeline.core.atomic import replacing
 from pipeline.core.errors import QueryRefused, SitcostError, UsageError, WorldSpecError
 from pipeline.core.paths import DataPaths
 from pipeline.formats import db
+from pipeline.interfaces.sql_check import ALLOWED, QueryFailed, one_line, statements
 from pipeline.model.world import parse_world
 
 if TYPE_CHECKING:
     import pyarrow as pa
 
 __all__ = [
-    "ALLOWED",
     "HELP",
     "MAX_ROWS",
-    "QueryFailed",
     "Result",
     "execute",
     "export_sql",
@@ -53,47 +48,10 @@ __all__ = [
     "output_file",
     "run_sql",
     "shell",
-    "statements",
     "tty_lines",
 ]
 
 MAX_ROWS = 40
-ALLOWED = "SELECT, EXPLAIN <query>, DESCRIBE, SHOW, SUMMARIZE, PRAGMA table_info/show_tables"
-_CATALOG_PRAGMAS = (
-    "table_info",
-    "show",
-    "show_tables",
-    "show_tables_expanded",
-    "database_list",
-    "version",
-    "platform",
-)
-_PRAGMA = re.compile(r"^\s*pragma\s+(\w+)", re.IGNORECASE)
-_EXPLAIN = re.compile(r"^\s*explain(\s+analy[sz]e)?\s+", re.IGNORECASE)
-_WHAT_IT_DOES = {
-    "INSERT": "writes rows",
-    "UPDATE": "writes rows",
-    "DELETE": "writes rows",
-    "CREATE": "creates an object",
-    "DROP": "drops an object",
-    "ALTER": "changes an object",
-    "COPY": "reads or writes files",
-    "EXPORT": "writes files",
-    "ATTACH": "opens a database file",
-    "DETACH": "detaches a database",
-    "SET": "changes a setting",
-    "VARIABLE_SET": "changes a setting",
-    "LOAD": "loads or installs an extension",
-    "CALL": "calls a procedure",
-    "TRANSACTION": "starts or ends a transaction",
-    "PREPARE": "prepares a statement",
-    "EXECUTE": "executes a prepared statement",
-    "MULTI": "runs several actions",
-}
-
-
-class QueryFailed(SitcostError):
-    """A statement that is allowed failed in DuckDB (syntax, unknown column, ...)."""
 
 
 # ------------------------------------------------------------------------------ the connection
@@ -156,87 +114,6 @@ def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
     con.execute("set enable_external_access = false")
     con.execute("set lock_configuration = true")
     return con
-
-
-# ------------------------------------------------------------------------------ the check
-# Query nodes a read may hold; DuckDB also nests INSERT/UPDATE/DELETE/MERGE ... RETURNING as
-# CTEs or subqueries of a SELECT, which therefore parses as a SELECT at the top.
-_READ_NODES = frozenset({"SELECT_NODE", "SET_OPERATION_NODE", "RECURSIVE_CTE_NODE", "CTE_NODE"})
-
-
-def _query_nodes(tree: object, acc: set[str]) -> set[str]:
-    """Every query-node type (``*_NODE``) anywhere in DuckDB's JSON statement tree."""
-    if isinstance(tree, dict):
-        kind = tree.get("type")
-        if isinstance(kind, str) and kind.endswith("_NODE"):
-            acc.add(kind)
-        for v in tree.values():
-            _query_nodes(v, acc)
-    elif isinstance(tree, list):
-        for v in tree:
-            _query_nodes(v, acc)
-    return acc
-
-
-def _tree_refusal(query: str) -> str | None:
-    """Why a statement that parses as a SELECT may not run: a writing node anywhere in its tree
-    (``WITH t AS (DELETE ... RETURNING *) SELECT ...``), or a tree DuckDB cannot serialise."""
-    con = duckdb.connect(":memory:")
-    try:
-        doc = json.loads(con.execute("select json_serialize_sql($q)", {"q": query}).fetchone()[0])  # type: ignore[index]
-    except (duckdb.Error, TypeError, ValueError):
-        return "a statement whose parts cannot be checked"
-    finally:
-        con.close()
-    if doc.get("error"):
-        return "a statement whose parts cannot be checked"
-    bad = sorted(_query_nodes(doc, set()) - _READ_NODES)
-    if bad:
-        verb = bad[0].removesuffix("_NODE").removesuffix("_QUERY").replace("_", " ")
-        return f"{verb} inside a query {_WHAT_IT_DOES.get(verb, 'is not a read')}"
-    return None
-
-
-def _refusal(stmt: Any) -> str | None:
-    """Why a parsed statement may not run, or None when it is a read-only query.
-
-    A SELECT is checked down its whole tree (CTEs, subqueries), not only at the top."""
-    kind = stmt.type.name
-    if kind == "SELECT":
-        return _tree_refusal(stmt.query)
-    if kind == "EXPLAIN":
-        inner = _EXPLAIN.sub("", stmt.query, count=1)
-        try:
-            parsed = duckdb.connect(":memory:").extract_statements(inner)
-        except duckdb.Error:
-            return "EXPLAIN of something that is not a query"
-        bad = [s for s in parsed if s.type.name != "SELECT"]
-        if bad:
-            return f"EXPLAIN of an {bad[0].type.name} statement"
-        return next((w for w in (_tree_refusal(s.query) for s in parsed) if w), None)
-    if kind == "PRAGMA":
-        m = _PRAGMA.match(stmt.query)
-        name = m.group(1).lower() if m else "?"
-        return None if name in _CATALOG_PRAGMAS else f"PRAGMA {name} is not a catalog query"
-    return f"{kind} {_WHAT_IT_DOES.get(kind, 'is not a query')}"
-
-
-def statements(con: duckdb.DuckDBPyConnection, sql: str) -> list[Any]:
-    """The statements of ``sql`` parsed by DuckDB; QueryRefused if any is not read-only."""
-    try:
-        parsed = con.extract_statements(sql)
-    except duckdb.Error as exc:
-        raise QueryFailed(_one_line(exc)) from exc
-    for stmt in parsed:
-        why = _refusal(stmt)
-        if why is not None:
-            raise QueryRefused(f"refused: {why}; this shell is read-only (allowed: {ALLOWED})")
-    return list(parsed)
-
-
-def _one_line(exc: BaseException) -> str:
-    """DuckDB's message on one line (its errors add the offending line and a caret)."""
-    return " ".join(str(exc).split("\nLINE ")[0].split())
 
 
 @dataclass(frozen=True)
@@ -340,12 +217,12 @@ def execute(
             rows = res.fetchmany(max_rows + 1) if cols else []
     except duckdb.PermissionException as exc:
         raise QueryRefused(
-            f"refused: {_one_line(exc)}: only the dataset's table folders can be read"
+            f"refused: {one_line(exc)}: only the dataset's table folders can be read"
         ) from exc
     except duckdb.Error as exc:
         if "configuration has been locked" in str(exc):
-            raise QueryRefused(f"refused: {_one_line(exc)}") from exc
-        raise QueryFailed(_one_line(exc)) from exc
+            raise QueryRefused(f"refused: {one_line(exc)}") from exc
+        raise QueryFailed(one_line(exc)) from exc
     return Result(cols, rows[:max_rows], len(rows) > max_rows)
 
 
@@ -357,9 +234,9 @@ def _arrow_result(
         with _stoppable(con, timeout):
             table: pa.Table = con.sql(stmt.query).to_arrow_table()
     except duckdb.PermissionException as exc:
-        raise QueryRefused(f"refused: {_one_line(exc)}") from exc
+        raise QueryRefused(f"refused: {one_line(exc)}") from exc
     except duckdb.Error as exc:
-        raise QueryFailed(_one_line(exc)) from exc
+        raise QueryFailed(one_line(exc)) from exc
     return table
 
 

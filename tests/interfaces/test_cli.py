@@ -24,9 +24,9 @@ import pytest
 
 from pipeline.core.paths import REPO, SHARED_DATA, DataPaths
 from pipeline.formats.catalog import dataset_world
-from pipeline.interfaces import sql_shell
+from pipeline.interfaces import sql_check, sql_shell
 from pipeline.interfaces.cli import build_parser, main
-from pipeline.interfaces.sql_shell import QueryFailed
+from pipeline.interfaces.sql_check import QueryFailed
 from pipeline.model.costs import TrainingSettings
 from pipeline.wiring.run import Settings
 from tests import lobby_events as le
@@ -143,7 +143,7 @@ def test_a_reader_that_leaves_the_pipe_gets_no_error(small_dataset: DataPaths) -
 
 def test_ctrl_c_stops_a_long_query(small_dataset: DataPaths) -> None:
     con = sql_shell.open_readonly(small_dataset)
-    (stmt,) = sql_shell.statements(con, LONG)
+    (stmt,) = sql_check.statements(con, LONG)
     # A shell in a terminal's foreground has Python's SIGINT handler; a test run started in the
     # background (CI, `make check &`) has SIGINT ignored, where the shell leaves it alone, so
     # the foreground's handler is put in place for this test.

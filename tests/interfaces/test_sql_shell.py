@@ -17,7 +17,7 @@ import pytest
 
 from pipeline.core.errors import QueryRefused
 from pipeline.core.paths import REPO, DataPaths
-from pipeline.interfaces import sql_shell
+from pipeline.interfaces import sql_check, sql_shell
 
 
 @pytest.fixture(scope="module")
@@ -74,14 +74,14 @@ def test_views_cover_every_table_and_data_folders_are_readable(
         assert f"\n{view}" in out.getvalue()
     glob = str((small_dataset.root / "steps" / "*" / "part-0.parquet").resolve())
     r = sql_shell.execute(
-        con, sql_shell.statements(con, f"select count(*) from read_parquet('{glob}')")[0]
+        con, sql_check.statements(con, f"select count(*) from read_parquet('{glob}')")[0]
     )
     steps = pl.scan_parquet(small_dataset.steps / "trace=*" / "part-0.parquet").collect().height
     assert r.rows == [(steps,)]
 
 
 def test_arcs_table_maps_events_to_corridors(con: duckdb.DuckDBPyConnection) -> None:
-    (stmt,) = sql_shell.statements(
+    (stmt,) = sql_check.statements(
         con,
         """
         select a.corridor, count(*) as traversals
@@ -93,7 +93,7 @@ def test_arcs_table_maps_events_to_corridors(con: duckdb.DuckDBPyConnection) -> 
     )
     got = dict(sql_shell.execute(con, stmt).rows)
     (total,) = sql_shell.execute(
-        con, sql_shell.statements(con, "select count(*) from events where kind = 'traversal'")[0]
+        con, sql_check.statements(con, "select count(*) from events where kind = 'traversal'")[0]
     ).rows[0]
     assert set(got) <= {"A", "B", "N", "P", "lobby"} and sum(got.values()) == total
 
@@ -115,7 +115,7 @@ def test_writes_and_settings_are_refused_by_the_check(
     con: duckdb.DuckDBPyConnection, sql: str, why: str
 ) -> None:
     with pytest.raises(QueryRefused, match=f"refused: {why}; this shell is read-only"):
-        sql_shell.statements(con, sql)
+        sql_check.statements(con, sql)
 
 
 @pytest.mark.parametrize(
@@ -129,7 +129,7 @@ def test_writes_and_settings_are_refused_by_the_check(
 def test_reads_outside_the_data_folders_are_refused_by_duckdb(
     con: duckdb.DuckDBPyConnection, sql: str
 ) -> None:
-    (stmt,) = sql_shell.statements(con, sql)  # a SELECT: the check lets it through ...
+    (stmt,) = sql_check.statements(con, sql)  # a SELECT: the check lets it through ...
     with pytest.raises(QueryRefused, match="disabled by configuration: only the dataset's"):
         sql_shell.execute(con, stmt)  # ... and DuckDB refuses the file
 
@@ -175,7 +175,7 @@ def test_shell_reads_statements_from_stdin_and_goes_on_after_a_refusal(
 
 
 def test_table_is_cut_at_max_rows(con: duckdb.DuckDBPyConnection) -> None:
-    (stmt,) = sql_shell.statements(con, "select * from steps")
+    (stmt,) = sql_check.statements(con, "select * from steps")
     text = sql_shell.format_table(sql_shell.execute(con, stmt, max_rows=3))
     assert text.count("\n") == 5 and "more not shown" in text
 
@@ -195,7 +195,7 @@ def test_writes_nested_in_a_select_are_refused(
 ) -> None:
     before = con.execute("select count(*) from arcs").fetchone()
     with pytest.raises(QueryRefused, match=f"refused: {why}"):
-        sql_shell.statements(con, sql)
+        sql_check.statements(con, sql)
     assert con.execute("select count(*) from arcs").fetchone() == before
 
 
@@ -211,7 +211,7 @@ def test_writes_nested_in_a_select_are_refused(
 def test_reads_with_ctes_and_set_operations_still_run(
     con: duckdb.DuckDBPyConnection, sql: str
 ) -> None:
-    (stmt,) = sql_shell.statements(con, sql)
+    (stmt,) = sql_check.statements(con, sql)
     assert sql_shell.execute(con, stmt).rows
 
 
