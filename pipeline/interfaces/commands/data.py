@@ -13,7 +13,7 @@ def _recipe_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recipe", required=True, help="recipe name (datasets/recipes/) or path")
 
 
-def run_traces(args: argparse.Namespace) -> int:
+def _run_traces(args: argparse.Namespace) -> int:
     from pipeline.model.datasets import load_recipe, runs
 
     for run in runs(load_recipe(args.recipe)):
@@ -28,7 +28,7 @@ def _simulate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="rewrite traces that exist")
 
 
-def run_simulate(args: argparse.Namespace) -> int:
+def _run_simulate(args: argparse.Namespace) -> int:
     from pipeline.model.datasets import load_recipe
     from pipeline.wiring.run import simulate_dataset
 
@@ -44,11 +44,11 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 def register(sub: Subparsers) -> None:
     """Add ``traces`` and ``simulate``."""
-    command(sub, "traces", "list the trace ids of a dataset recipe", _recipe_option, run_traces)
+    command(sub, "traces", "list the trace ids of a dataset recipe", _recipe_option, _run_traces)
     command(
         sub,
         "simulate",
         "simulate a recipe's runs into <data>/raw/*.mcap",
         _simulate_options,
-        run_simulate,
+        _run_simulate,
     )

@@ -60,7 +60,7 @@ def _train_options(p: argparse.ArgumentParser) -> None:
     scheduler_option(p)
 
 
-def run_train(args: argparse.Namespace) -> int:
+def _run_train(args: argparse.Namespace) -> int:
     from pipeline.core.lock import data_lock
     from pipeline.formats.db import lookup_fault
     from pipeline.model.costs import TrainingSettings
@@ -97,7 +97,7 @@ def _costs_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
-def run_costs(args: argparse.Namespace) -> int:
+def _run_costs(args: argparse.Namespace) -> int:
     from pipeline.formats.catalog import dataset_world
     from pipeline.model.costs import CostLookup, Situation
 
@@ -140,7 +140,7 @@ def _plan_options(p: argparse.ArgumentParser) -> None:
     world_option(p)
 
 
-def run_plan(args: argparse.Namespace) -> int:
+def _run_plan(args: argparse.Namespace) -> int:
     from pipeline.formats.catalog import dataset_world
     from pipeline.model.costs import CostLookup
     from pipeline.model.planner import Planner
@@ -172,7 +172,7 @@ def register(sub: Subparsers) -> None:
         "train",
         "fit one pruned regression tree per arc; write the lookup",
         _train_options,
-        run_train,
+        _run_train,
         reads_data=True,
     )
     command(
@@ -180,7 +180,7 @@ def register(sub: Subparsers) -> None:
         "costs",
         "learned weight of every arc in one situation",
         _costs_options,
-        run_costs,
+        _run_costs,
         reads_data=True,
     )
     command(
@@ -188,6 +188,6 @@ def register(sub: Subparsers) -> None:
         "plan",
         "route with default and learned costs in one situation",
         _plan_options,
-        run_plan,
+        _run_plan,
         reads_data=True,
     )

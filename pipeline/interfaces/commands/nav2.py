@@ -32,7 +32,7 @@ def _nav2_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run_nav2(args: argparse.Namespace) -> int:
+def _run_nav2(args: argparse.Namespace) -> int:
     from pipeline.formats.catalog import dataset_world
     from pipeline.interfaces.nav2 import route_graph_geojson, write_route_graph
     from pipeline.model.costs import CostLookup, Situation
@@ -57,7 +57,7 @@ def _scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output .mcap")
 
 
-def run_scene(args: argparse.Namespace) -> int:
+def _run_scene(args: argparse.Namespace) -> int:
     from datetime import date
 
     from pipeline.formats.catalog import dataset_world
@@ -85,7 +85,7 @@ def register(sub: Subparsers) -> None:
         "nav2",
         "a situation's costs as a Nav2 route-server GeoJSON graph",
         _nav2_options,
-        run_nav2,
+        _run_nav2,
         reads_data=True,
     )
     command(
@@ -93,6 +93,6 @@ def register(sub: Subparsers) -> None:
         "scene",
         "the route graph's learned costs through a day as a Foxglove MCAP scene",
         _scene_options,
-        run_scene,
+        _run_scene,
         reads_data=True,
     )

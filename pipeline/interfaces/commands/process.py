@@ -73,7 +73,7 @@ def _process_options(p: argparse.ArgumentParser) -> None:
     _stage_options(p)
 
 
-def run_process(args: argparse.Namespace) -> int:
+def _run_process(args: argparse.Namespace) -> int:
     from pipeline.wiring.run import Settings, process_traces
 
     settings = _settings(args)
@@ -95,7 +95,7 @@ def _one_stage_options(p: argparse.ArgumentParser) -> None:
     _stage_options(p)
 
 
-def run_stage(args: argparse.Namespace) -> int:
+def _run_stage(args: argparse.Namespace) -> int:
     """ingest / viterbi / traversals for named traces, regardless of freshness."""
     from pipeline.stages.ingest import ingest_trace, trace_id
     from pipeline.wiring.run import Settings, compact_tables, traversals_stage, viterbi_stage
@@ -119,7 +119,7 @@ def _compact_options(p: argparse.ArgumentParser) -> None:
     jobs_option(p)
 
 
-def run_compact(args: argparse.Namespace) -> int:
+def _run_compact(args: argparse.Namespace) -> int:
     from pipeline.formats.compact import compact
     from pipeline.wiring.run import local_mapper
 
@@ -135,7 +135,7 @@ def register(sub: Subparsers) -> None:
         "process",
         "bring ingest, viterbi and traversals up to date",
         _process_options,
-        run_process,
+        _run_process,
     )
     for stage, what in STAGES.items():
         p = command(
@@ -143,7 +143,7 @@ def register(sub: Subparsers) -> None:
             stage,
             f"run the {stage} stage on {what}, even if up to date",
             _one_stage_options,
-            run_stage,
+            _run_stage,
             reads_data=stage != "ingest",
         )
         p.set_defaults(stage=stage)
@@ -152,5 +152,5 @@ def register(sub: Subparsers) -> None:
         "compact",
         "fold staging changes into the compacted layer",
         _compact_options,
-        run_compact,
+        _run_compact,
     )

@@ -35,7 +35,7 @@ def _report_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run_report(args: argparse.Namespace) -> int:
+def _run_report(args: argparse.Namespace) -> int:
     """Build the report of the dataset at --data into --out."""
     from pipeline.interfaces.report.build import build_report
 
@@ -68,7 +68,7 @@ def register(sub: Subparsers) -> None:
         "report",
         "self-contained HTML report -> <out>/index.html",
         _report_options,
-        run_report,
+        _run_report,
         reads_data=True,
         description="Write index.html and the pages it links (inline SVG, no "
         "script, no network), from the dataset at --data and the JSON reports.",

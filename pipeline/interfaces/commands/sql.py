@@ -33,7 +33,7 @@ def _sql_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run_sql(args: argparse.Namespace) -> int:
+def _run_sql(args: argparse.Namespace) -> int:
     """One query (printed, or written with --csv/--parquet), or the shell when none is given."""
     from pipeline.formats.versions import pending
     from pipeline.interfaces import sql_shell
@@ -73,7 +73,7 @@ def register(sub: Subparsers) -> None:
         "sql",
         "read-only DuckDB SQL over the dataset's tables (a shell without QUERY)",
         _sql_options,
-        run_sql,
+        _run_sql,
         reads_data=True,
         description="Run read-only SQL over views of every Parquet folder of the dataset at "
         "--data (traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs) and "

@@ -30,7 +30,7 @@ def _eval_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run_eval(args: argparse.Namespace) -> int:
+def _run_eval(args: argparse.Namespace) -> int:
     from pipeline.core.lock import data_lock
     from pipeline.studies.evaluate import evaluate_recovery
 
@@ -62,7 +62,7 @@ def _noise_curve_options(p: argparse.ArgumentParser) -> None:
     jobs_option(p)
 
 
-def run_noise_curve(args: argparse.Namespace) -> int:
+def _run_noise_curve(args: argparse.Namespace) -> int:
     from pipeline.model.datasets import load_recipe
     from pipeline.studies.evaluate import noise_curve
 
@@ -104,7 +104,7 @@ def _learning_options(p: argparse.ArgumentParser) -> None:
     jobs_option(p)
 
 
-def run_learning(args: argparse.Namespace) -> int:
+def _run_learning(args: argparse.Namespace) -> int:
     from pipeline.core.lock import data_lock
     from pipeline.studies.learning import learning_report
 
@@ -157,7 +157,7 @@ def _loop_options(p: argparse.ArgumentParser) -> None:
     jobs_option(p)
 
 
-def run_loop(args: argparse.Namespace) -> int:
+def _run_loop(args: argparse.Namespace) -> int:
     from pipeline.model.datasets import load_recipe
     from pipeline.studies.loop import learning_loop
 
@@ -180,7 +180,7 @@ def register(sub: Subparsers) -> None:
         "eval",
         "recovery accuracy against the truth channel",
         _eval_options,
-        run_eval,
+        _run_eval,
         reads_data=True,
     )
     command(
@@ -188,14 +188,14 @@ def register(sub: Subparsers) -> None:
         "noise-curve",
         "recovery accuracy against noise (scaled noise models)",
         _noise_curve_options,
-        run_noise_curve,
+        _run_noise_curve,
     )
     command(
         sub,
         "learning",
         "what the learned costs are worth -> learning.json",
         _learning_options,
-        run_learning,
+        _run_learning,
         reads_data=True,
     )
     command(
@@ -203,5 +203,5 @@ def register(sub: Subparsers) -> None:
         "loop",
         "rounds of plan -> execute -> log -> learn -> update",
         _loop_options,
-        run_loop,
+        _run_loop,
     )

@@ -28,7 +28,7 @@ def _import_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="world spec to write, datasets/worlds/<site>.yaml")
 
 
-def run_import(args: argparse.Namespace) -> int:
+def _run_import(args: argparse.Namespace) -> int:
     from pipeline.core.atomic import write_atomic
     from pipeline.model.pomdp import compile_world
     from pipeline.model.site import import_site
@@ -65,7 +65,7 @@ def _world_options(p: argparse.ArgumentParser) -> None:
         "import",
         "a world spec from a nav2_route GeoJSON graph (and map-server map)",
         _import_options,
-        run_import,
+        _run_import,
     )
 
 
