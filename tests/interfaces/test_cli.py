@@ -27,8 +27,8 @@ from pipeline.formats.catalog import dataset_world
 from pipeline.interfaces import sql_check, sql_shell
 from pipeline.interfaces.cli import build_parser, main
 from pipeline.interfaces.sql_check import QueryFailed
-from pipeline.model.costs import TrainingSettings
-from pipeline.wiring.run import Settings
+from pipeline.model.settings import TrainingSettings
+from pipeline.wiring.shells import Settings
 from tests import lobby_events as le
 from tests.data import copy_raw
 

@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.core import paths
 from pipeline.wiring import fingerprint as fp
-from pipeline.wiring.run import STAGES, Settings, stage_code
+from pipeline.wiring.shells import STAGES, Settings, stage_code
 
 
 @pytest.fixture
@@ -55,7 +55,8 @@ def changed_by(path: Path) -> set[str]:
         ("core/tables", {"ingest", "viterbi", "traversals"}),
         ("model/planner", set()),
         ("studies/learning", set()),
-        ("stages/train", set()),
+        ("stages/train/trees", set()),
+        ("stages/simulate/run", set()),
         ("interfaces/report/build", set()),
     ],
 )
@@ -87,7 +88,11 @@ def test_keys_are_stable_and_settings_still_count() -> None:
 @pytest.mark.parametrize(
     ("source", "steps"),
     [
-        ("pipeline/stages/train.py", {"train", "report"}),  # the report imports studies.learning
+        (
+            "pipeline/stages/train/pooling.py",
+            {"train", "report"},
+        ),  # the report imports studies.learning
+        ("pipeline/stages/train/__init__.py", {"train", "report"}),
         ("pipeline/model/costs.py", {"train", "report"}),  # the lookup's table and settings
         ("sql/training_set.sql", {"train", "report"}),
         ("pipeline/interfaces/report/svg.py", {"report"}),
@@ -115,3 +120,44 @@ def test_a_make_step_stamp_changes_with_the_code_of_that_step(
     path.write_bytes(path.read_bytes() + edit)
     after = codes()
     assert {step for step in fp.STEPS if before[step] != after[step]} == steps
+
+
+def test_a_package_counts_as_its_init_and_its_modules_as_themselves(sources: Path) -> None:
+    # the train step's root is the package: its __init__ imports every module of it
+    whole = fp.closure(("stages/train",))
+    assert {"stages/train", "stages/train/lookup", "stages/train/trees"} <= set(whole)
+    assert fp.module_file("stages/train") == sources / "pipeline/stages/train/__init__.py"
+    # a module of it is what it imports: editing the lookup does not touch the trees' closure
+    part = fp.closure(("stages/train/trees",))
+    assert "stages/train/trees" in part and "stages/train/lookup" not in part
+    assert "stages/train" not in part and "stages/viterbi" not in part
+
+
+def test_relative_imports_are_followed(sources: Path) -> None:
+    probe = sources / "pipeline" / "stages" / "train" / "probe.py"
+    probe.write_text("from . import trees\nfrom ..viterbi import viterbi_paths\n")
+    fp._imports.cache_clear()
+    try:
+        got = fp.closure(("stages/train/probe",))
+    finally:
+        fp._imports.cache_clear()
+    assert {"stages/train/trees", "stages/viterbi", "model/pomdp"} <= set(got)
+
+
+def test_the_train_stamp_changes_with_the_shell_that_writes_the_lookup(sources: Path) -> None:
+    """train_stage (wiring/shells.py) writes what training returns: an edit inside it changes
+    the train step's code; one elsewhere in the module leaves it alone."""
+    shells = sources / "pipeline" / "wiring" / "shells.py"
+    text = shells.read_text()
+
+    def train_code() -> str:
+        fp.closure.cache_clear()
+        return fp.step_code("train")
+
+    before = train_code()
+    shells.write_text(text + "\n# edited\n")
+    assert train_code() == before
+    body = "    s = settings or TrainingSettings()\n"
+    assert body in text
+    shells.write_text(text.replace(body, body + "    # edited\n"))
+    assert train_code() != before

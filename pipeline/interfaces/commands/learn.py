@@ -25,8 +25,8 @@ __all__ = ["register"]
 
 
 def _train_options(p: argparse.ArgumentParser) -> None:
-    """Options of TrainingSettings (pipeline.model.costs), with its defaults."""
-    from pipeline.model.costs import PRIORS, TrainingSettings
+    """Options of TrainingSettings (pipeline.model.settings), with its defaults."""
+    from pipeline.model.settings import PRIORS, TrainingSettings
 
     default = TrainingSettings()
     p.add_argument(
@@ -63,8 +63,8 @@ def _train_options(p: argparse.ArgumentParser) -> None:
 def _run_train(args: argparse.Namespace) -> int:
     from pipeline.core.lock import data_lock
     from pipeline.formats.db import lookup_fault
-    from pipeline.model.costs import TrainingSettings
-    from pipeline.stages.train import train_all
+    from pipeline.model.settings import TrainingSettings
+    from pipeline.wiring.shells import train_stage
 
     dp = data_paths(args)
     settings = TrainingSettings(
@@ -83,9 +83,9 @@ def _run_train(args: argparse.Namespace) -> int:
         if args.scheduler:
             from pipeline.wiring.cluster import train_on_cluster
 
-            result = train_on_cluster(dp, args.scheduler, **asdict(settings))
+            result = train_on_cluster(dp, args.scheduler, settings)
         else:
-            result = train_all(dp, **asdict(settings))
+            result = train_stage(dp, settings)
     summary = {k: v for k, v in asdict(result).items() if k != "files"}
     summary["files"] = len(result.files)
     print(dump(summary))

@@ -27,7 +27,7 @@ STAGES = {"ingest": "MCAP files", "viterbi": "trace ids", "traversals": "trace i
 def _stage_options(p: argparse.ArgumentParser) -> None:
     """--threshold and --blame, defaults from the per-trace stages' Settings."""
     from pipeline.stages.traversals import Blame
-    from pipeline.wiring.run import Settings
+    from pipeline.wiring.shells import Settings
 
     default = Settings()
     p.add_argument(
@@ -46,7 +46,7 @@ def _stage_options(p: argparse.ArgumentParser) -> None:
 
 def _settings(args: argparse.Namespace) -> object:
     from pipeline.stages.traversals import Blame
-    from pipeline.wiring.run import Settings
+    from pipeline.wiring.shells import Settings
 
     return Settings(threshold=args.threshold, blame=Blame(args.blame))
 
@@ -74,7 +74,8 @@ def _process_options(p: argparse.ArgumentParser) -> None:
 
 
 def _run_process(args: argparse.Namespace) -> int:
-    from pipeline.wiring.run import Settings, process_traces
+    from pipeline.wiring.run import process_traces
+    from pipeline.wiring.shells import Settings
 
     settings = _settings(args)
     assert isinstance(settings, Settings)
@@ -98,7 +99,8 @@ def _one_stage_options(p: argparse.ArgumentParser) -> None:
 def _run_stage(args: argparse.Namespace) -> int:
     """ingest / viterbi / traversals for named traces, regardless of freshness."""
     from pipeline.stages.ingest import ingest_trace, trace_id
-    from pipeline.wiring.run import Settings, compact_tables, traversals_stage, viterbi_stage
+    from pipeline.wiring.run import compact_tables
+    from pipeline.wiring.shells import Settings, traversals_stage, viterbi_stage
 
     dp = data_paths(args)
     settings = _settings(args)
