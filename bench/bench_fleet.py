@@ -8,7 +8,8 @@ For each N it times, in the same run, on the compacted layer (db.connect), on th
 one Parquet file per table):
 the events group-by, a one-trace filter, a beliefs aggregate, the training query, opening the
 SQL shell, and the events group-by as a user runs it: the whole ``sitcost sql`` process against a
-bare Python + DuckDB process over the single file; then ``make process`` once (it writes the processed index, or reads it), a no-op
+bare Python + DuckDB process over the single file (wall and CPU seconds: on a shared machine the
+wall time waits for a CPU); then ``make process`` once (it writes the processed index, or reads it), a no-op
 ``make process``, adding one trace (``make process``: all stages and the compaction) and
 removing it again. Wall and CPU seconds (make and its children): on a shared machine the CPU
 time is what the work costs. Targets at 100,000 traces: every query within 2x of the baseline,
@@ -129,9 +130,9 @@ def timed_queries(con: duckdb.DuckDBPyConnection) -> dict[str, float]:
     return out
 
 
-def whole_process(root: Path, single: Path) -> tuple[float, float]:
-    """Wall seconds (best of 3) of the events group-by as a user runs it: the whole
-    ``sitcost sql`` process, and a bare Python + DuckDB process over the single file."""
+def whole_process(root: Path, single: Path) -> dict[str, tuple[float, float]]:
+    """The events group-by as a user runs it, best of 5: (wall s, CPU s) of the whole
+    ``sitcost sql`` process and of a bare Python + DuckDB process over the single file."""
     sql = QUERIES["events group-by"]
     sitcost = [str(Path(sys.executable).parent / "sitcost"), "--data", str(root), "sql", sql]
     bare = (
@@ -140,10 +141,18 @@ def whole_process(root: Path, single: Path) -> tuple[float, float]:
     )
     plain = [sys.executable, "-c", bare, sql, str(single / "events.parquet")]
 
-    def run(cmd: list[str]) -> None:
-        subprocess.run(cmd, check=True, capture_output=True)
+    def best(cmd: list[str]) -> tuple[float, float]:
+        wall = cpu = float("inf")
+        for _ in range(5):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            wall = min(wall, time.perf_counter() - t0)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = min(cpu, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+        return wall, cpu
 
-    return best_of(lambda: run(sitcost)), best_of(lambda: run(plain))
+    return {"sitcost": best(sitcost), "bare": best(plain)}
 
 
 def make(root: Path, *targets: str) -> tuple[float, float]:
@@ -218,10 +227,12 @@ def run_size(
         f"  {'open the SQL shell':18} single file {t_open_base:8.4f} s  compacted "
         f"{t_open:8.4f} s ({t_open / t_open_base:5.2f}x)"
     )
-    t_cli, t_bare = whole_process(root, single)
+    got = whole_process(root, single)
+    (w_cli, c_cli), (w_bare, c_bare) = got["sitcost"], got["bare"]
     print(
-        f"  {'sitcost sql (whole process)':18} bare python+duckdb, single file {t_bare:8.4f} s  "
-        f"sitcost sql {t_cli:8.4f} s ({t_cli / t_bare:5.2f}x)"
+        f"  {'sitcost sql (whole process)':18} bare python+duckdb, single file "
+        f"{w_bare:.3f} s wall / {c_bare:.3f} s CPU  sitcost sql {w_cli:.3f} s wall / "
+        f"{c_cli:.3f} s CPU ({w_cli / w_bare:4.2f}x wall, {c_cli / c_bare:4.2f}x CPU)"
     )
     if not no_make:
         make_timings(source, dp, n)
