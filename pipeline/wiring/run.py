@@ -32,6 +32,8 @@ from pipeline.wiring import index
 from pipeline.wiring.shells import (
     STAGES,
     Settings,
+    file_key,
+    for_dataset,
     indexed,
     report_progress,
     settings_keys,
@@ -58,18 +60,19 @@ __all__ = [
 
 
 def raw_files(raw: Path) -> list[str]:
-    """The inputs of a raw folder, sorted: its .mcap files and its rosbag2 folders (a folder
-    holding metadata.yaml), as path strings, by os.scandir: an entry's type without a stat per
-    file, the names sorted as strings (siblings sort as their names do), no Path per file
-    (100,000 cost seconds)."""
+    """The inputs of a raw folder, sorted: its .mcap files, its folders (rosbag2 folders, and
+    any other folder: ingest says why it is not one) and its .db3 files (rosbag2's SQLite
+    storage, which ingest names), as path strings, by os.scandir: an entry's type without a stat
+    per file, the names sorted as strings (siblings sort as their names do), no Path per file
+    (100,000 cost seconds). Hidden folders are not inputs."""
     if not raw.is_dir():
         return []
     names = []
     with os.scandir(raw) as it:
         for e in it:
             n = e.name
-            mcap = n.endswith(".mcap") and len(n) > 5  # = Path(n).suffix == ".mcap"
-            if (mcap and e.is_file()) or os.path.isfile(os.path.join(e.path, "metadata.yaml")):
+            log = (n.endswith(".mcap") and len(n) > 5) or (n.endswith(".db3") and len(n) > 4)
+            if (log and e.is_file()) or (e.is_dir() and not n.startswith(".")):
                 names.append(n)
     folder = os.path.join(raw, "")
     return [folder + n for n in sorted(names)]
@@ -186,6 +189,7 @@ def process_traces(
     Holds the data root's lock (a concurrent run waits); first drops the tables of traces whose
     input file is gone. UsageError when two files give one trace id."""
     out: list[Manifest] = []
+    settings = for_dataset(settings, dp)
     with data_lock(dp.root, "sitcost process"):
         listing = _listing(files)  # stat once the lock is held: a waiting run sees changes
         todo = listing[0]
@@ -235,11 +239,13 @@ def check_index(
     redo: set[Path] = set()
     check = index.Checker(dp)
     for f, t, st, raw in zip(files, ids, sts, _abspaths(files), strict=True):
-        if st is None or stat.S_ISDIR(st.st_mode):  # gone since it was listed: process_trace
-            rows.pop(t, None)  # says so; a rosbag2 folder: no row (index_row)
+        if st is None:  # gone since it was listed: process_trace says so
+            rows.pop(t, None)
             stale.append(Path(f))
             continue
-        raw_key = f"{st.st_size}:{st.st_mtime_ns}"  # = file_key(f)
+        raw_key = (  # = file_key(f); a rosbag2 folder's lists its files
+            file_key(Path(f)) if stat.S_ISDIR(st.st_mode) else f"{st.st_size}:{st.st_mtime_ns}"
+        )
         got = check.verdict(rows.get(t), raw, raw_key, keys)
         if got != index.FRESH:
             rows.pop(t, None)
