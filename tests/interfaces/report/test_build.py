@@ -23,7 +23,10 @@ from pipeline.formats.catalog import dataset_world
 from pipeline.grid.maps import procedural_map
 from pipeline.grid.protocol import run_protocol
 from pipeline.grid.results import build_report as grid_json
-from pipeline.interfaces.report.build import default_situations, grid_page
+from pipeline.interfaces.report import svg_map
+from pipeline.interfaces.report.context import default_situations
+from pipeline.interfaces.report.pages.benefit import benefit_page
+from pipeline.interfaces.report.pages.grid import grid_page
 from pipeline.interfaces.report.viewer import CLOUD_STEPS
 from pipeline.model.world import load_world, parse_world
 from tests.interfaces.report.conftest import build
@@ -105,13 +108,16 @@ def test_trace_viewer_pages_draw_the_well_known_messages(
             for _, _, m in make_reader(f).iter_messages(topics=["/viz/truth_pose"])
         ]
     page = (report_dir / f"trace-{traces[0]}.html").read_text()
-    assert page.count("<svg") == 1 and "America/New_York" in page
+    assert page.count("<svg") == 3 and "America/New_York" in page  # map, timeline, distance
     assert len(re.findall(r"<text [^>]*>belief at step ", page)) == CLOUD_STEPS  # the legend
     true_path = re.search(r'<polyline points="([^"]+)" fill="none" stroke="#222"', page)
     assert true_path is not None
     assert len(true_path.group(1).split()) == len(truth)  # one vertex per step of the truth
     lobby = re.findall(r'<line [^>]*stroke="(#[0-9a-f]{6})"[^>]*><title>arc-12 ', page)
     assert lobby == ["#9467bd"]  # a lobby arc in its SceneUpdate colour (no lookup: by type)
+    events = tables.read_partition("events", trained_small.events, traces[0])
+    drawn = re.findall(rf'<line [^>]*stroke="{svg_map.RECOVERED}" stroke-width="9"', page)
+    assert len(drawn) == events.filter(pl.col("kind") == "traversal").height > 0
 
 
 def test_report_does_not_depend_on_the_machine_time_zone(
@@ -125,7 +131,7 @@ def test_report_does_not_depend_on_the_machine_time_zone(
         "from pipeline.interfaces.report.build import build_report; "
         "build_report(DataPaths(Path(sys.argv[1])), Path(sys.argv[2]), recovery=Path(sys.argv[3]), "
         "learning=Path(sys.argv[4]), grid=Path(sys.argv[5])); "
-        "from pipeline.interfaces.report.build import dataset_speed_and_day, report_connection; "
+        "from pipeline.interfaces.report.context import dataset_speed_and_day, report_connection; "
         "from pipeline.formats.catalog import dataset_world; "
         "dp = DataPaths(Path(sys.argv[1])); "
         "print(dataset_speed_and_day(report_connection(dp), dataset_world(dp).timezone)[1])"
@@ -193,6 +199,44 @@ def test_the_benefit_page_says_when_there_is_no_gain_to_share(
         assert "The oracle&#39;s gain over default costs" in benefit
         assert "0.01 [-2.40, 2.50] (0.01% of a trip) simulated" in benefit
         assert ("No situation-dependent gain to share (simulated" in benefit) is not resolved
+
+
+def test_the_benefit_page_plots_seconds_saved_and_says_when_no_route_changes(
+    json_reports: dict[str, Path],
+) -> None:
+    """The real study's figures as computed; with the learned lookup routing as default costs
+    on every task (the depot's case); and as an older learning.json without intervals."""
+    doc = orjson.loads(json_reports["learning"].read_bytes())
+    (entry,) = doc.values()
+    pb = entry["planning_benefit"]
+    planners = [r["planner"] for r in pb["simulation"]["rows"] if r["planner"] != "default"]
+
+    def chart_of(page: str) -> str:
+        chart = page[page.index("Seconds saved per task against default costs") :]
+        return chart[: chart.index("</svg>")]
+
+    page = benefit_page(entry, "", json_reports["learning"])
+    marks = re.findall(r"<circle [^>]*><title>([^<]*)</title>", chart_of(page))
+    assert len(marks) == 3 * len(planners)  # simulated, adjusted, true model per planner
+    learned = next(r for r in pb["true_model"]["rows"] if r["planner"] == "learned")
+    lo, hi = learned["saved"]["ci95"]
+    want = (
+        f"under the true model, learned: {learned['saved']['seconds']:.2f} s [{lo:.2f}, {hi:.2f}]"
+    )
+    assert want in marks
+    assert "plans the same route as default costs on every task" not in page
+    for key in ("simulation", "simulation_adjusted", "true_model"):
+        pb[key]["rerouted"]["learned"] = 0
+    page = benefit_page(entry, "", json_reports["learning"])
+    assert "plans the same route as default costs on every task" in page
+    assert "same routes as default" in page
+    for key in ("simulation", "simulation_adjusted", "true_model"):
+        del pb[key]["rerouted"]
+        for r in pb[key]["rows"]:
+            del r["saved"]
+    page = benefit_page(entry, "", json_reports["learning"])
+    assert "has no intervals (rerun make learning): points only" in page
+    assert len(re.findall(r"<circle ", chart_of(page))) == 3 * len(planners)
 
 
 def test_stale_arc_pages_are_removed(trained_small: DataPaths, tmp_path: Path) -> None:
@@ -300,7 +344,8 @@ def test_grid_page_shows_the_published_rows_and_the_checks(tmp_path: Path) -> No
     assert "Environment version 2" in html and "88.3%" in html and "37.1%" in html
     assert "study-A*" in html and "study-policy" in html  # the published rows, drawn and listed
     assert "published planner rows" in html and "learned policy" in html
-    assert "SA* row was not in the materials" in html  # the study's SA* row: none, and why
+    # both of the study's Table 1 planner rows, each beside the planner that reproduces it
+    assert "<td>astar</td><td>A*</td>" in html and "<td>sastar-study</td><td>SA*</td>" in html
     assert "the ablations on the test maps" in html and "obs-wait" in html
     assert "training maps" not in html.split("Parameter choice")[0]  # no episodes, no section
     assert "observant uses {&#39;doubt&#39;: 2.0}: the same" in html  # the search's best
