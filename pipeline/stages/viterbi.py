@@ -2,7 +2,7 @@
 
 A trace has steps k = 0..T-1. Step 0 is a stop (no motion) followed by observation o_0, and the
 logged belief b_0 is the posterior after o_0. At step k >= 1 action a_k moves the robot
-(P(s_k | s_{k-1}, a_k) = Model.trans[a_k][s_{k-1}, s_k]) and then o_k is observed with likelihood
+(`P(s_k | s_{k-1}, a_k) = Model.trans[a_k][s_{k-1}, s_k]`) and then o_k is observed with likelihood
 Model.obs_lik[s_k, o_k]. Viterbi in log space:
 
     delta_0(s) = log b_0(s)  (log FLOOR_PROB for states absent from the sparse b_0)

@@ -19,7 +19,7 @@ JITTER_SIGMA = 0.1  # lognormal sigma of step durations
 
 
 def sampled_state(kin: Kinematics, model: Model, action: int, s: int, u: float) -> int:
-    """The true next state drawn from trans[action][s, :] with the uniform number u."""
+    """The true next state drawn from `trans[action][s, :]` with the uniform number u."""
     m = model.trans[action]
     lo, hi = int(m.indptr[s]), int(m.indptr[s + 1])
     cum = kin.cum[action][lo:hi]

@@ -3,7 +3,7 @@
 Step semantics (a contract of the later stages):
 - Step 0 is a "stop" at the start: b_0 = normalise(uniform over the start cell's 4 headings x
   obs_lik[:, o_0]); the true heading is drawn at random.
-- Step k >= 1: the module picks a_k from b_{k-1}; the true state moves s_k ~ trans[a_k][s_{k-1}];
+- Step k >= 1: the module picks a_k from b_{k-1}; the true state moves `s_k ~ trans[a_k][s_{k-1}]`;
   o_k is drawn from obs_lik[s_k]; b_k = normalise(obs_lik[:, o_k] * trans[a_k].T @ b_{k-1}).
 - Times: t_0 = the run's start, a local wall time at the site (World.timezone) converted to Unix
   UTC ns (model/clock.py); schedules are evaluated at the local time of each instant.
