@@ -1,130 +1,103 @@
 """Ad hoc, read-only DuckDB SQL over a dataset's Parquet folders (``sitcost sql``).
 
-The connection is pipeline.formats.db.connect's in-memory DuckDB with one view per table (traces, steps,
-beliefs, truth, viterbi, events, recoveries, rejects, costs), plus a table ``arcs`` of the
-dataset's world files (which corridor an arc is in). Two locks keep it read-only:
+The connection is pipeline.formats.db.connect's in-memory DuckDB with one view per table
+(traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs), plus a table
+``arcs`` of the dataset's world files (which corridor an arc is in). Two locks keep it read-only:
 
-- every statement is parsed by DuckDB first (``extract_statements``) and only queries run:
-  SELECT (with DESCRIBE, SHOW, SUMMARIZE, FROM-first and VALUES, which parse as SELECT),
-  EXPLAIN of a query, and the catalog PRAGMAs (table_info, show_tables, ...);
+- every statement is checked before it runs (pipeline.interfaces.sql_check: only queries);
 - after the views exist, ``allowed_directories`` is set to the dataset's table folders,
   ``enable_external_access`` is turned off and ``lock_configuration`` on, so DuckDB itself
   refuses read_csv('/etc/passwd'), COPY, ATTACH, INSTALL/LOAD and any SET that would undo it.
 
 Results print as an aligned text table (the first ``max_rows``), or go whole to a CSV or Parquet
-file, written by this process (DuckDB may not write files).
+file outside the data root, written by this process (DuckDB may not write files).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import re
 import select
 import signal
-import sys
 import threading
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import duckdb
-import pyarrow as pa
-import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 
-from pipeline.core import paths
 from pipeline.core.atomic import replacing
-from pipeline.core.errors import QueryRefused, SitcostError, WorldSpecError
+from pipeline.core.errors import QueryRefused, SitcostError, UsageError, WorldSpecError
 from pipeline.core.paths import DataPaths
-from pipeline.formats import compact, db
-from pipeline.interfaces.args import finite_positive, whole_number
+from pipeline.formats import db
+from pipeline.interfaces.sql_check import ALLOWED, QueryFailed, one_line, statements
 from pipeline.model.world import parse_world
 
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+__all__ = [
+    "HELP",
+    "MAX_ROWS",
+    "Result",
+    "execute",
+    "export_sql",
+    "format_table",
+    "open_readonly",
+    "output_file",
+    "run_sql",
+    "shell",
+    "tty_lines",
+]
+
 MAX_ROWS = 40
-ALLOWED = "SELECT, EXPLAIN <query>, DESCRIBE, SHOW, SUMMARIZE, PRAGMA table_info/show_tables"
-_CATALOG_PRAGMAS = (
-    "table_info",
-    "show",
-    "show_tables",
-    "show_tables_expanded",
-    "database_list",
-    "version",
-    "platform",
-)
-_PRAGMA = re.compile(r"^\s*pragma\s+(\w+)", re.IGNORECASE)
-_EXPLAIN = re.compile(r"^\s*explain(\s+analy[sz]e)?\s+", re.IGNORECASE)
-_WHAT_IT_DOES = {
-    "INSERT": "writes rows",
-    "UPDATE": "writes rows",
-    "DELETE": "writes rows",
-    "CREATE": "creates an object",
-    "DROP": "drops an object",
-    "ALTER": "changes an object",
-    "COPY": "reads or writes files",
-    "EXPORT": "writes files",
-    "ATTACH": "opens a database file",
-    "DETACH": "detaches a database",
-    "SET": "changes a setting",
-    "VARIABLE_SET": "changes a setting",
-    "LOAD": "loads or installs an extension",
-    "CALL": "calls a procedure",
-    "TRANSACTION": "starts or ends a transaction",
-    "PREPARE": "prepares a statement",
-    "EXECUTE": "executes a prepared statement",
-    "MULTI": "runs several actions",
-}
-
-
-class QueryFailed(SitcostError):
-    """A statement that is allowed failed in DuckDB (syntax, unknown column, ...)."""
 
 
 # ------------------------------------------------------------------------------ the connection
-def table_folders(dp: DataPaths) -> list[Path]:
+def _table_folders(dp: DataPaths) -> list[Path]:
     """The folders the shell may read: every table's staging folder, the compacted layer that
     db.connect's views read, and the models folder."""
     return [getattr(dp, t) for t in db.PARTITIONED] + [dp.compact, dp.models]
 
 
-def arcs_table(dp: DataPaths) -> pa.Table:
-    """The arcs of every world attached to the dataset's traces: world, arc, ends, type,
-    corridor, length (m); what events.arc means on the map."""
-    rows: list[dict[str, Any]] = []
+# the arcs table's columns and DuckDB types; length is a float: an imported site's arcs are not
+# whole metres
+_ARCS = {
+    "world": "varchar",
+    "world_hash": "varchar",
+    "arc": "integer",
+    "from_node": "varchar",
+    "to_node": "varchar",
+    "type": "varchar",
+    "corridor": "varchar",
+    "length_m": "double",
+}
+
+
+def _arcs_columns(dp: DataPaths) -> dict[str, list[Any]]:
+    """The arcs of every world attached to the dataset's traces, column by column: world,
+    arc, ends, type, corridor, length (m); what events.arc means on the map."""
+    cols: dict[str, list[Any]] = {c: [] for c in _ARCS}
     for spec in sorted(dp.worlds.glob("*.yaml")) if dp.worlds.is_dir() else []:
         try:
             w = parse_world(spec.read_text(), str(spec))
         except (WorldSpecError, OSError, UnicodeDecodeError):
             continue  # a grid map, or a file no trace can use: never a reason to refuse SQL
-        rows += [
-            {
-                "world": w.name,
-                "world_hash": spec.stem,
-                "arc": a.id,
-                "from_node": a.u,
-                "to_node": a.v,
-                "type": a.type,
-                "corridor": a.corridor,
-                "length_m": a.length,
-            }
-            for a in sorted(w.arcs.values(), key=lambda a: a.id)
-        ]
-    schema = pa.schema(
-        [
-            ("world", pa.string()),
-            ("world_hash", pa.string()),
-            ("arc", pa.int32()),
-            ("from_node", pa.string()),
-            ("to_node", pa.string()),
-            ("type", pa.string()),
-            ("corridor", pa.string()),
-            ("length_m", pa.float64()),  # float: an imported site's arcs are not whole metres
-        ]
-    )
-    return pa.Table.from_pylist(rows, schema=schema)
+        for a in sorted(w.arcs.values(), key=lambda a: a.id):
+            row = (w.name, spec.stem, a.id, a.u, a.v, a.type, a.corridor, a.length)
+            for c, v in zip(cols.values(), row, strict=True):
+                c.append(v)
+    return cols
+
+
+def _create_arcs(con: duckdb.DuckDBPyConnection, dp: DataPaths) -> None:
+    """The table ``arcs`` (_ARCS) of the dataset's worlds."""
+    con.execute(f"create table arcs ({', '.join(f'{c} {t}' for c, t in _ARCS.items())})")
+    cols = _arcs_columns(dp)
+    if cols["arc"]:
+        values = ", ".join(f"unnest(${c}::{t}[])" for c, t in _ARCS.items())
+        con.execute(f"insert into arcs select {values}", cols)
 
 
 def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
@@ -135,93 +108,12 @@ def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
     """
     root = DataPaths(dp.root.resolve())
     con = db.connect(root)
-    con.from_arrow(arcs_table(root)).create("arcs")
-    dirs = [str(p) + os.sep for p in table_folders(root)]
+    _create_arcs(con, root)
+    dirs = [str(p) + os.sep for p in _table_folders(root)]
     con.execute("set allowed_directories = $dirs", {"dirs": dirs})
     con.execute("set enable_external_access = false")
     con.execute("set lock_configuration = true")
     return con
-
-
-# ------------------------------------------------------------------------------ the check
-# Query nodes a read may hold; DuckDB also nests INSERT/UPDATE/DELETE/MERGE ... RETURNING as
-# CTEs or subqueries of a SELECT, which therefore parses as a SELECT at the top.
-_READ_NODES = frozenset({"SELECT_NODE", "SET_OPERATION_NODE", "RECURSIVE_CTE_NODE", "CTE_NODE"})
-
-
-def _query_nodes(tree: object, acc: set[str]) -> set[str]:
-    """Every query-node type (``*_NODE``) anywhere in DuckDB's JSON statement tree."""
-    if isinstance(tree, dict):
-        kind = tree.get("type")
-        if isinstance(kind, str) and kind.endswith("_NODE"):
-            acc.add(kind)
-        for v in tree.values():
-            _query_nodes(v, acc)
-    elif isinstance(tree, list):
-        for v in tree:
-            _query_nodes(v, acc)
-    return acc
-
-
-def tree_refusal(query: str) -> str | None:
-    """Why a statement that parses as a SELECT may not run: a writing node anywhere in its tree
-    (``WITH t AS (DELETE ... RETURNING *) SELECT ...``), or a tree DuckDB cannot serialise."""
-    con = duckdb.connect(":memory:")
-    try:
-        doc = json.loads(con.execute("select json_serialize_sql($q)", {"q": query}).fetchone()[0])  # type: ignore[index]
-    except (duckdb.Error, TypeError, ValueError):
-        return "a statement whose parts cannot be checked"
-    finally:
-        con.close()
-    if doc.get("error"):
-        return "a statement whose parts cannot be checked"
-    bad = sorted(_query_nodes(doc, set()) - _READ_NODES)
-    if bad:
-        verb = bad[0].removesuffix("_NODE").removesuffix("_QUERY").replace("_", " ")
-        return f"{verb} inside a query {_WHAT_IT_DOES.get(verb, 'is not a read')}"
-    return None
-
-
-def refusal(stmt: Any) -> str | None:
-    """Why a parsed statement may not run, or None when it is a read-only query.
-
-    A SELECT is checked down its whole tree (CTEs, subqueries), not only at the top."""
-    kind = stmt.type.name
-    if kind == "SELECT":
-        return tree_refusal(stmt.query)
-    if kind == "EXPLAIN":
-        inner = _EXPLAIN.sub("", stmt.query, count=1)
-        try:
-            parsed = duckdb.connect(":memory:").extract_statements(inner)
-        except duckdb.Error:
-            return "EXPLAIN of something that is not a query"
-        bad = [s for s in parsed if s.type.name != "SELECT"]
-        if bad:
-            return f"EXPLAIN of an {bad[0].type.name} statement"
-        return next((w for w in (tree_refusal(s.query) for s in parsed) if w), None)
-    if kind == "PRAGMA":
-        m = _PRAGMA.match(stmt.query)
-        name = m.group(1).lower() if m else "?"
-        return None if name in _CATALOG_PRAGMAS else f"PRAGMA {name} is not a catalog query"
-    return f"{kind} {_WHAT_IT_DOES.get(kind, 'is not a query')}"
-
-
-def statements(con: duckdb.DuckDBPyConnection, sql: str) -> list[Any]:
-    """The statements of ``sql`` parsed by DuckDB; QueryRefused if any is not read-only."""
-    try:
-        parsed = con.extract_statements(sql)
-    except duckdb.Error as exc:
-        raise QueryFailed(_one_line(exc)) from exc
-    for stmt in parsed:
-        why = refusal(stmt)
-        if why is not None:
-            raise QueryRefused(f"refused: {why}; this shell is read-only (allowed: {ALLOWED})")
-    return list(parsed)
-
-
-def _one_line(exc: BaseException) -> str:
-    """DuckDB's message on one line (its errors add the offending line and a caret)."""
-    return " ".join(str(exc).split("\nLINE ")[0].split())
 
 
 @dataclass(frozen=True)
@@ -255,7 +147,7 @@ def _on_ctrl_c(con: duckdb.DuckDBPyConnection) -> Iterator[threading.Event]:
     def watch() -> None:
         while not done.is_set():
             ready, _, _ = select.select([r], [], [], 0.1)
-            if ready and os.read(r, 64):
+            if ready and os.read(r, 64) and not done.is_set():
                 hit.set()
             # again every 0.1 s until the block ends: an interrupt that lands before DuckDB
             # has started the query is lost
@@ -272,13 +164,15 @@ def _on_ctrl_c(con: duckdb.DuckDBPyConnection) -> Iterator[threading.Event]:
         done.set()
         signal.set_wakeup_fd(old_fd)
         signal.signal(signal.SIGINT, old_handler)
+        with suppress(BlockingIOError):
+            os.write(w, b"\0")  # wakes the watcher now, not at its next 0.1 s poll
         watcher.join()
         os.close(r)
         os.close(w)
 
 
 @contextmanager
-def stoppable(con: duckdb.DuckDBPyConnection, timeout: float | None) -> Iterator[None]:
+def _stoppable(con: duckdb.DuckDBPyConnection, timeout: float | None) -> Iterator[None]:
     """Run a query that stops on Ctrl-C or after ``timeout`` seconds (a timer calls DuckDB's
     interrupt); either way QueryFailed, one line, and the connection stays usable."""
     done = threading.Event()
@@ -317,32 +211,32 @@ def execute(
 ) -> Result:
     """Run one checked statement; refusals by DuckDB's own locks become QueryRefused."""
     try:
-        with stoppable(con, timeout):
+        with _stoppable(con, timeout):
             res = con.execute(stmt)
             cols = tuple(d[0] for d in res.description or ())
             rows = res.fetchmany(max_rows + 1) if cols else []
     except duckdb.PermissionException as exc:
         raise QueryRefused(
-            f"refused: {_one_line(exc)}: only the dataset's table folders can be read"
+            f"refused: {one_line(exc)}: only the dataset's table folders can be read"
         ) from exc
     except duckdb.Error as exc:
         if "configuration has been locked" in str(exc):
-            raise QueryRefused(f"refused: {_one_line(exc)}") from exc
-        raise QueryFailed(_one_line(exc)) from exc
+            raise QueryRefused(f"refused: {one_line(exc)}") from exc
+        raise QueryFailed(one_line(exc)) from exc
     return Result(cols, rows[:max_rows], len(rows) > max_rows)
 
 
-def arrow_result(
+def _arrow_result(
     con: duckdb.DuckDBPyConnection, stmt: Any, timeout: float | None = None
 ) -> pa.Table:
     """The whole answer of one checked statement as an Arrow table."""
     try:
-        with stoppable(con, timeout):
+        with _stoppable(con, timeout):
             table: pa.Table = con.sql(stmt.query).to_arrow_table()
     except duckdb.PermissionException as exc:
-        raise QueryRefused(f"refused: {_one_line(exc)}") from exc
+        raise QueryRefused(f"refused: {one_line(exc)}") from exc
     except duckdb.Error as exc:
-        raise QueryFailed(_one_line(exc)) from exc
+        raise QueryFailed(one_line(exc)) from exc
     return table
 
 
@@ -387,8 +281,24 @@ def format_table(result: Result) -> str:
     return "\n".join(out)
 
 
-def write_result(table: pa.Table, out: Path, fmt: str) -> None:
+def output_file(file: Path, dp: DataPaths) -> Path:
+    """``file`` as an answer's destination; UsageError when it is inside the data root (an
+    answer written over a table or the lookup would break every later reader)."""
+    target = file.resolve()
+    root = dp.root.resolve()
+    inside = target == root or root in target.parents
+    if not inside and dp.root.exists():  # the same folder by another path (a bind mount)
+        inside = any(a.exists() and os.path.samefile(a, root) for a in target.parents)
+    if inside:
+        raise UsageError(f"{file}: inside the data root {dp.root}; write the answer elsewhere")
+    return file
+
+
+def _write_result(table: pa.Table, out: Path, fmt: str) -> None:
     """Write an answer as CSV or Parquet (zstd), atomically."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
     with replacing(out) as tmp:
         if fmt == "csv":
             pacsv.write_csv(table, tmp)
@@ -418,8 +328,8 @@ def export_sql(
     stmts = statements(con, sql)
     if len(stmts) != 1:
         raise QueryFailed(f"--{fmt} takes one statement, got {len(stmts)}")
-    table = arrow_result(con, stmts[0], timeout)
-    write_result(table, file, fmt)
+    table = _arrow_result(con, stmts[0], timeout)
+    _write_result(table, file, fmt)
     return int(table.num_rows)
 
 
@@ -430,7 +340,7 @@ Views: traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, cost
 .tables  list the views      .schema VIEW  its columns      .quit  leave"""
 
 
-def chunks(lines: Iterable[str]) -> Iterable[str]:
+def _chunks(lines: Iterable[str]) -> Iterable[str]:
     """Statements (or dot commands) from lines: SQL accumulates until a line ends with ';'."""
     buf: list[str] = []
     for raw in lines:
@@ -466,7 +376,7 @@ def _ident(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
-def _tty_lines(prompt: str = "sitcost> ") -> Iterable[str]:
+def tty_lines(prompt: str = "sitcost> ") -> Iterable[str]:
     import readline  # noqa: F401  (line editing and history for input())
 
     while True:
@@ -493,7 +403,7 @@ def shell(
     Returns 0, or 1 when some statement was refused or failed (for scripts fed on stdin).
     """
     failed = False
-    for chunk in chunks(lines):
+    for chunk in _chunks(lines):
         try:
             if chunk.startswith("."):
                 if not _dot(con, chunk, out):
@@ -504,83 +414,3 @@ def shell(
             print(f"sitcost sql: {exc}", file=err)
             failed = True
     return 1 if failed else 0
-
-
-# ------------------------------------------------------------------------------ the command
-def cmd_sql(args: argparse.Namespace) -> int:
-    """One query (printed, or written with --csv/--parquet), or the shell when none is given."""
-    dp = DataPaths(Path(args.data))
-    waiting = compact.pending(dp)
-    if waiting:  # the views read the last compacted version, which these changes are not in
-        print(
-            f"sitcost sql: {waiting} traces changed since the last compaction and are not in "
-            "the views yet: run `sitcost compact`",
-            file=sys.stderr,
-        )
-    con = open_readonly(dp)
-    try:
-        if args.query is None:
-            interactive = sys.stdin.isatty()
-            if interactive:
-                print(HELP, file=sys.stderr)
-            lines = _tty_lines() if interactive else sys.stdin
-            return shell(con, lines, sys.stdout, sys.stderr, args.max_rows, args.timeout)
-        if args.csv or args.parquet:
-            fmt, file = ("csv", args.csv) if args.csv else ("parquet", args.parquet)
-            n = export_sql(con, args.query, Path(file), fmt, args.timeout)
-            print(f"wrote {n} rows to {file}", file=sys.stderr)
-            return 0
-        run_sql(con, args.query, sys.stdout, args.max_rows, args.timeout)
-        return 0
-    finally:
-        con.close()
-
-
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``sql`` command to a subparsers object."""
-    p = sub.add_parser(
-        "sql",
-        help="read-only DuckDB SQL over the dataset's tables (a shell without QUERY)",
-        description="Run read-only SQL over views of every Parquet folder of the dataset at "
-        "--data (traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs) and "
-        "a table of the worlds' arcs (arcs). "
-        "Without QUERY: an interactive shell reading statements from stdin. Statements that "
-        "would write, or read outside the data folders, are refused.",
-    )
-    p.add_argument("query", nargs="?", help="SQL to run (default: read statements from stdin)")
-    out = p.add_mutually_exclusive_group()
-    out.add_argument("--csv", metavar="FILE", help="write the whole answer to a CSV file")
-    out.add_argument("--parquet", metavar="FILE", help="write the whole answer to a Parquet file")
-    p.add_argument(
-        "--max-rows",
-        type=whole_number(0),
-        default=MAX_ROWS,
-        help=f"rows printed per answer ({MAX_ROWS})",
-    )
-    p.add_argument(
-        "--timeout",
-        type=finite_positive,
-        help="stop a statement that runs longer than this, in seconds (default: none; "
-        "Ctrl-C stops one at any time)",
-    )
-    p.set_defaults(fn=cmd_sql)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pipeline.interfaces.sql_shell [--data D] sql ...``: the command without the full CLI."""
-    parser = argparse.ArgumentParser(prog="python -m pipeline.interfaces.sql_shell")
-    parser.add_argument("--data", default=paths.default_data(), help="data root")
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    args = parser.parse_args(argv)
-    try:
-        args.data = str(paths.data_root(args.data))
-        code: int = args.fn(args)
-        return code
-    except SitcostError as exc:
-        print(f"sitcost: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
