@@ -204,7 +204,7 @@ def resume_point(path_visits: list[Visit], join_step: int) -> tuple[list[Visit],
 
 
 def traversals(
-    model: Model, path_visits: list[Visit], legs: np.ndarray, blame: Blame = Blame.CONNECTION
+    path_visits: list[Visit], legs: np.ndarray, blame: Blame = Blame.CONNECTION
 ) -> list[Traversal]:
     """Complete traversals after detours are charged by the blame policy.
 
@@ -294,7 +294,7 @@ def path_traversals(
     dt = steps["dt_s"].to_numpy()[:n]
     speed = steps["commanded_speed_cm_s"].to_numpy()[:n]
     legs = steps["leg"].to_numpy()[:n]
-    return traversals(model, visits(model, routes, states, dt, speed, legs=legs), legs, blame)
+    return traversals(visits(model, routes, states, dt, speed, legs=legs), legs, blame)
 
 
 def paths_traversals(
@@ -318,7 +318,7 @@ def paths_traversals(
     for states, join in zip(paths, joins, strict=True):
         resume = resume_point(prev, join) if prev is not None and join >= 0 else None
         vs = visits(model, routes, states, dt, speed, resume, legs)
-        out.append(traversals(model, vs, legs, blame))
+        out.append(traversals(vs, legs, blame))
         prev = vs
     return out
 

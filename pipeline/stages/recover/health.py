@@ -1,0 +1,107 @@
+"""Recovery health of one trace without ground truth: overlap, impossible speeds, and the share
+of the moving time that the recovered traversals explain (schema ``health``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+
+from pipeline.core import tables
+
+TOO_FAST = 2.0  # a traversal faster than this many times the top speed is impossible
+EXPLAINED_MIN = 0.8  # a plausible trace's events explain at least this share of moving time
+
+
+def overlap(entry_ns: np.ndarray, exit_ns: np.ndarray) -> tuple[float, int]:
+    """(seconds covered by two or more intervals at once, intervals overlapping another)."""
+    if entry_ns.size < 2:
+        return 0.0, 0
+    order = np.argsort(entry_ns, kind="stable")
+    lo, hi = entry_ns[order].astype(np.int64), exit_ns[order].astype(np.int64)
+    # a sweep over the interval ends: depth > 1 is overlap
+    t = np.r_[lo, hi]
+    d = np.r_[np.ones(lo.size, dtype=np.int64), -np.ones(hi.size, dtype=np.int64)]
+    o = np.lexsort((d, t))  # at a tie an end comes before a start: touching is no overlap
+    t, depth = t[o], np.cumsum(d[o])
+    twice = float(np.sum(np.diff(t)[depth[:-1] > 1])) / 1e9
+    reach = np.maximum.accumulate(hi)
+    bad = np.zeros(lo.size, dtype=bool)
+    bad[1:] = lo[1:] < reach[:-1]
+    # the one overlapped by a later interval counts too
+    nxt = np.r_[lo[1:], np.iinfo(np.int64).max]
+    bad |= hi > nxt
+    return twice, int(bad.sum())
+
+
+def explained(
+    move_lo: np.ndarray, move_hi: np.ndarray, entry_ns: np.ndarray, exit_ns: np.ndarray
+) -> tuple[float, float]:
+    """(seconds moving, share of them inside some event); intervals in ns."""
+    moving = float(np.sum(move_hi - move_lo)) / 1e9
+    if moving <= 0:
+        return 0.0, float("nan")
+    if entry_ns.size == 0:
+        return moving, 0.0
+    order = np.argsort(entry_ns, kind="stable")
+    lo, hi = entry_ns[order], np.maximum.accumulate(exit_ns[order])
+    inside = 0.0
+    # each moving interval's time covered by the union of the events
+    for a, b in zip(move_lo.tolist(), move_hi.tolist(), strict=True):
+        i = int(np.searchsorted(lo, b, side="left"))
+        if i == 0:
+            continue
+        # the union: events are sorted; overlapping ones are clipped by the running maximum
+        starts = np.maximum(lo[:i], np.r_[a, hi[: i - 1]])
+        s = np.clip(np.minimum(hi[:i], b) - np.maximum(starts, a), 0, None)
+        inside += float(s.sum())
+    return moving, min(1.0, inside / 1e9 / moving)
+
+
+def trace_health(
+    method: str,
+    events: pl.DataFrame,
+    lengths: dict[int, float],
+    top_speed_m_s: float,
+    move_lo: np.ndarray,
+    move_hi: np.ndarray,
+) -> pl.DataFrame:
+    """The health row of one trace from its events (schema ``events``), the arcs' lengths (m),
+    the top speed and the intervals when the robot moved (ns)."""
+    tr = events.filter(pl.col("kind") == "traversal")
+    lo = tr["entry_ns"].to_numpy().astype(np.int64)
+    hi = tr["exit_ns"].to_numpy().astype(np.int64)
+    ov, n_ov = overlap(lo, hi)
+    dur = np.maximum((hi - lo) / 1e9, 1e-9)
+    length = np.array([lengths[int(a)] for a in tr["arc"].to_list()], dtype=np.float64)
+    fast = int(np.sum(length / dur > TOO_FAST * top_speed_m_s))
+    moving, share = explained(move_lo, move_hi, lo, hi)
+    why = []
+    if ov > 0:
+        why.append(f"{ov:.1f} s of overlapping traversals ({n_ov} events)")
+    if fast:
+        why.append(f"{fast} of {tr.height} traversals faster than {TOO_FAST:g}x the top speed")
+    if moving > 0 and share < EXPLAINED_MIN:
+        why.append(f"traversals explain {share:.0%} of the {moving:.0f} s moving")
+    df = pl.DataFrame(
+        {
+            "method": [method],
+            "n_events": [tr.height],
+            "overlap_s": [ov],
+            "n_overlapping": [n_ov],
+            "top_speed_m_s": [top_speed_m_s],
+            "n_too_fast": [fast],
+            "moving_s": [moving],
+            "explained_share": [share],
+            "plausible": [not why],
+            "warning": ["; ".join(why)],
+        }
+    )
+    out = pl.from_arrow(tables.conform("health", df))
+    assert isinstance(out, pl.DataFrame)
+    return out
+
+
+def moving_intervals(t_ns: np.ndarray, moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sample intervals (t_{i-1}, t_i] whose sample i is moving, as (starts, ends) ns."""
+    i = np.flatnonzero(moving[1:]) + 1
+    return t_ns[i - 1].astype(np.int64), t_ns[i].astype(np.int64)
