@@ -116,7 +116,7 @@ def clouds(s: Samples, idx: np.ndarray, loc: Localiser, rng: np.random.Generator
     main = np.ones((k, p), dtype=bool)
     bimodal = rng.random(k) < loc.bimodal
     third = p // 3
-    for i in np.flatnonzero(bimodal):
+    for i in np.flatnonzero(bimodal).tolist():
         off = rng.uniform(*loc.bimodal_m) * rng.choice([-1.0, 1.0])
         chosen = rng.choice(p, size=third, replace=False)
         px[i, chosen] += off * np.cos(tyaw[i])
@@ -131,7 +131,18 @@ def clouds(s: Samples, idx: np.ndarray, loc: Localiser, rng: np.random.Generator
     ddx, ddy = px - mx[:, None], py - my[:, None]
     dda = (pyaw - myaw[:, None] + np.pi) % (2 * np.pi) - np.pi
     wrap = (pyaw + np.pi) % (2 * np.pi) - np.pi
-    return Clouds(idx, px, py, wrap, pw, mx, my, myaw,
-                  (wm * ddx * ddx).sum(axis=1), (wm * ddx * ddy).sum(axis=1),
-                  (wm * ddy * ddy).sum(axis=1), (wm * dda * dda).sum(axis=1),
-                  bimodal)  # fmt: skip
+    return Clouds(
+        idx,
+        px,
+        py,
+        wrap,
+        pw,
+        mx,
+        my,
+        myaw,
+        (wm * ddx * ddx).sum(axis=1),
+        (wm * ddx * ddy).sum(axis=1),
+        (wm * ddy * ddy).sum(axis=1),
+        (wm * dda * dda).sum(axis=1),
+        bimodal,
+    )

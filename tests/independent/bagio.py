@@ -76,7 +76,8 @@ def _nested(ts: Typestore, typename: str) -> list[str]:
     seen: list[str] = []
 
     def walk(name: str) -> None:
-        for _, (_, spec) in ts.fielddefs[name][1]:
+        for _, (_, field_spec) in ts.fielddefs[name][1]:
+            spec: Any = field_spec
             while isinstance(spec, tuple):  # arrays and sequences: ((kind, element), size)
                 spec = spec[1] if spec and not isinstance(spec[0], tuple) else spec[0]
             if isinstance(spec, str) and spec in ts.fielddefs and spec not in seen:
@@ -110,8 +111,9 @@ class Template:
                 j = len(sentinels) + 1
                 kinds[name] = kind
                 sentinels[name] = (
-                    float(np.float64(1.0e200) * (1.0 + j * 1.0e-6)) if kind == "f8"
-                    else 0x5A5A0000 + j  # fmt: skip
+                    float(np.float64(1.0e200) * (1.0 + j * 1.0e-6))
+                    if kind == "f8"
+                    else 0x5A5A0000 + j
                 )
             return sentinels[name]
 
@@ -163,8 +165,9 @@ def write_bag(ts: Typestore, folder: Path, topics: list[Topic]) -> None:
     """A rosbag2 folder (metadata.yaml + one MCAP file), messages in log-time order."""
     with Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = [
-            w.add_connection(t.name, t.typename, msgdef=msgdef(ts, t.typename),
-                             rihs01=ts.hash_rihs01(t.typename))
+            w.add_connection(
+                t.name, t.typename, msgdef=msgdef(ts, t.typename), rihs01=ts.hash_rihs01(t.typename)
+            )
             for t in topics
         ]
         stamps = np.concatenate([np.asarray(t.stamps, dtype=np.int64) for t in topics])
@@ -174,7 +177,9 @@ def write_bag(ts: Typestore, folder: Path, topics: list[Topic]) -> None:
         for j in order:
             t = topics[which[j]]
             data = t.rows[index[j]]
-            w.write(conns[which[j]], int(stamps[j]), data if isinstance(data, bytes) else data.tobytes())
+            w.write(
+                conns[which[j]], int(stamps[j]), data if isinstance(data, bytes) else data.tobytes()
+            )
 
 
 # --- message builders (field values from a slot) ------------------------------------------

@@ -16,6 +16,7 @@ from typing import Any
 
 Feature = dict[str, Any]
 
+
 def _shared_nav2() -> Path:
     """``shared/data/nav2`` beside the checkout or beside one of its parents (a worktree)."""
     here = Path(__file__).resolve().parents[2]
@@ -93,19 +94,28 @@ def public(name: str) -> Path:
 # --- hand-made graphs, as GeoJSON feature collections -----------------------------------
 
 
-def collection(name: str, nodes: dict[int, tuple[float, float]],
-               edges: list[tuple[int, int, int]]) -> dict[str, Any]:  # fmt: skip
+def collection(
+    name: str, nodes: dict[int, tuple[float, float]], edges: list[tuple[int, int, int]]
+) -> dict[str, Any]:
     """A nav2_route GeoJSON FeatureCollection from nodes and (edge id, start, end) triples."""
     feats: list[Feature] = [
-        {"type": "Feature", "properties": {"id": n, "frame": "map"},
-         "geometry": {"type": "Point", "coordinates": [x, y]}}  # fmt: skip
+        {
+            "type": "Feature",
+            "properties": {"id": n, "frame": "map"},
+            "geometry": {"type": "Point", "coordinates": [x, y]},
+        }
         for n, (x, y) in sorted(nodes.items())
     ]
     for eid, a, b in edges:
         feats.append(
-            {"type": "Feature", "properties": {"id": eid, "startid": a, "endid": b},
-             "geometry": {"type": "MultiLineString",
-                          "coordinates": [[list(nodes[a]), list(nodes[b])]]}}  # fmt: skip
+            {
+                "type": "Feature",
+                "properties": {"id": eid, "startid": a, "endid": b},
+                "geometry": {
+                    "type": "MultiLineString",
+                    "coordinates": [[list(nodes[a]), list(nodes[b])]],
+                },
+            }
         )
     return {"type": "FeatureCollection", "name": name, "features": feats}
 
@@ -125,8 +135,14 @@ def collinear_skip() -> dict[str, Any]:
 
 def close_nodes() -> dict[str, Any]:
     """Two nodes 0.6 m apart inside a corridor, and a branch from each."""
-    nodes = {0: (0.0, 0.0), 1: (5.0, 0.0), 2: (5.6, 0.0), 3: (10.0, 0.0), 4: (5.0, 4.0),
-             5: (5.6, -4.0)}  # fmt: skip
+    nodes = {
+        0: (0.0, 0.0),
+        1: (5.0, 0.0),
+        2: (5.6, 0.0),
+        3: (10.0, 0.0),
+        4: (5.0, 4.0),
+        5: (5.6, -4.0),
+    }
     return collection("close_nodes", nodes, _two_way([(0, 1), (1, 2), (2, 3), (1, 4), (2, 5)]))
 
 
@@ -146,8 +162,15 @@ def crossing() -> dict[str, Any]:
 
 def long_short() -> dict[str, Any]:
     """A 20 m edge beside a chain of 0.6 m edges (a rung ladder with short rungs)."""
-    nodes = {0: (0.0, 0.0), 1: (20.0, 0.0), 2: (0.0, 0.6), 3: (20.0, 0.6), 4: (20.6, 0.6),
-             5: (21.2, 0.6), 6: (21.2, 0.0)}  # fmt: skip
+    nodes = {
+        0: (0.0, 0.0),
+        1: (20.0, 0.0),
+        2: (0.0, 0.6),
+        3: (20.0, 0.6),
+        4: (20.6, 0.6),
+        5: (21.2, 0.6),
+        6: (21.2, 0.0),
+    }
     pairs = [(0, 1), (2, 3), (0, 2), (1, 3), (3, 4), (4, 5), (5, 6), (1, 6)]
     return collection("long_short", nodes, _two_way(pairs))
 
@@ -155,12 +178,13 @@ def long_short() -> dict[str, Any]:
 def one_way() -> dict[str, Any]:
     """A loop driven one way only, joined to a two-way spur."""
     nodes = {0: (0.0, 0.0), 1: (6.0, 0.0), 2: (6.0, 5.0), 3: (0.0, 5.0), 4: (-4.0, 0.0)}
-    edges = [(2000, 0, 1), (2001, 1, 2), (2002, 2, 3), (2003, 3, 0)] + _two_way([(4, 0)])
+    edges = [(2000, 0, 1), (2001, 1, 2), (2002, 2, 3), (2003, 3, 0), *_two_way([(4, 0)])]
     return collection("one_way", nodes, edges)
 
 
-def warehouse(aisles: int = 10, aisle_len: float = 20.0, spacing: float = 2.0,
-              per_aisle: int = 6) -> dict[str, Any]:  # fmt: skip
+def warehouse(
+    aisles: int = 10, aisle_len: float = 20.0, spacing: float = 2.0, per_aisle: int = 6
+) -> dict[str, Any]:
     """Parallel aisles ``spacing`` m apart between two cross aisles, each aisle split into
     ``per_aisle`` edges, skip edges along some aisles (straight over one node), short 0.6 m
     stubs beside the 20 m cross links, and a dock spur; about 60-100 nodes.

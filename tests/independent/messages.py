@@ -45,24 +45,31 @@ class Templates:
 
         def odom(slot: Slot) -> Any:
             return T["nav_msgs/msg/Odometry"](
-                header=header(ts, slot, "", "odom"), child_frame_id=BASE,
+                header=header(ts, slot, "", "odom"),
+                child_frame_id=BASE,
                 pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=pose(ts, slot, "p"), covariance=_cov(ts, slot, "p", (0, 7, 35))),
+                    pose=pose(ts, slot, "p"), covariance=_cov(ts, slot, "p", (0, 7, 35))
+                ),
                 twist=T["geometry_msgs/msg/TwistWithCovariance"](
                     twist=T["geometry_msgs/msg/Twist"](
-                        linear=_vec3(ts, x=slot("v", "f8")), angular=_vec3(ts, z=slot("w", "f8"))),
-                    covariance=_cov(ts, slot, "t", (0, 35))),
-            )  # fmt: skip
+                        linear=_vec3(ts, x=slot("v", "f8")), angular=_vec3(ts, z=slot("w", "f8"))
+                    ),
+                    covariance=_cov(ts, slot, "t", (0, 35)),
+                ),
+            )
 
         def tf(parent: str, child: str) -> Any:
             def make(slot: Slot) -> Any:
                 tr = T["geometry_msgs/msg/TransformStamped"](
-                    header=header(ts, slot, "", parent), child_frame_id=child,
+                    header=header(ts, slot, "", parent),
+                    child_frame_id=child,
                     transform=T["geometry_msgs/msg/Transform"](
                         translation=_vec3(ts, x=slot("px", "f8"), y=slot("py", "f8")),
                         rotation=T["geometry_msgs/msg/Quaternion"](
-                            x=0.0, y=0.0, z=slot("pqz", "f8"), w=slot("pqw", "f8"))),
-                )  # fmt: skip
+                            x=0.0, y=0.0, z=slot("pqz", "f8"), w=slot("pqw", "f8")
+                        ),
+                    ),
+                )
                 return T["tf2_msgs/msg/TFMessage"](transforms=[tr])
 
             return make
@@ -74,19 +81,22 @@ class Templates:
 
         def cloud(slot: Slot) -> Any:
             parts = [
-                T["nav2_msgs/msg/Particle"](pose=pose(ts, slot, f"{i}_"),
-                                            weight=slot(f"{i}_w", "f8"))  # fmt: skip
+                T["nav2_msgs/msg/Particle"](
+                    pose=pose(ts, slot, f"{i}_"), weight=slot(f"{i}_w", "f8")
+                )
                 for i in range(particles)
             ]
-            return T["nav2_msgs/msg/ParticleCloud"](header=header(ts, slot, "", "map"),
-                                                    particles=parts)  # fmt: skip
+            return T["nav2_msgs/msg/ParticleCloud"](
+                header=header(ts, slot, "", "map"), particles=parts
+            )
 
         def amcl(slot: Slot) -> Any:
             return T["geometry_msgs/msg/PoseWithCovarianceStamped"](
                 header=header(ts, slot, "", "map"),
                 pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=pose(ts, slot, "p"), covariance=_cov(ts, slot, "p", (0, 1, 6, 7, 35))),
-            )  # fmt: skip
+                    pose=pose(ts, slot, "p"), covariance=_cov(ts, slot, "p", (0, 1, 6, 7, 35))
+                ),
+            )
 
         self.odom = Template(ts, "nav_msgs/msg/Odometry", odom)
         self.tf_odom = Template(ts, "tf2_msgs/msg/TFMessage", tf("odom", BASE))
@@ -103,14 +113,23 @@ def _rows(tpl: Template, values: dict[str, np.ndarray]) -> np.ndarray:
     return rows
 
 
-def topics(tp: Templates, graph: Graph, run: Run, s: Samples, od: Odometry, cl: Clouds,
-           route_topics: bool) -> list[Topic]:  # fmt: skip
+def topics(
+    tp: Templates, graph: Graph, run: Run, s: Samples, od: Odometry, cl: Clouds, route_topics: bool
+) -> list[Topic]:
     """All topics of one run."""
     n = s.t.size
     st = stamp_values(s.t)
-    odom_v = {**st, **pose_values(od.x, od.y, od.yaw, "p"), "v": od.v, "w": od.w,
-              "pc0": np.full(n, 1e-3), "pc7": np.full(n, 1e-3), "pc35": np.full(n, 1e-3),
-              "tc0": np.full(n, 1e-4), "tc35": np.full(n, 1e-4)}  # fmt: skip
+    odom_v = {
+        **st,
+        **pose_values(od.x, od.y, od.yaw, "p"),
+        "v": od.v,
+        "w": od.w,
+        "pc0": np.full(n, 1e-3),
+        "pc7": np.full(n, 1e-3),
+        "pc35": np.full(n, 1e-3),
+        "tc0": np.full(n, 1e-4),
+        "tc35": np.full(n, 1e-4),
+    }
     tf_odom = _rows(tp.tf_odom, {**st, **pose_values(od.x, od.y, od.yaw, "p")})
     # map -> odom = estimate o odom^-1 at each update
     i = cl.idx
@@ -127,15 +146,23 @@ def topics(tp: Templates, graph: Graph, run: Run, s: Samples, od: Odometry, cl: 
     for j in range(cl.px.shape[1]):
         cloud_v.update(pose_values(cl.px[:, j], cl.py[:, j], cl.pyaw[:, j], f"{j}_"))
         cloud_v[f"{j}_w"] = cl.pw[:, j]
-    amcl_v = {**stu, **pose_values(cl.ex, cl.ey, cl.eyaw, "p"), "pc0": cl.cov_xx,
-              "pc1": cl.cov_xy, "pc6": cl.cov_xy, "pc7": cl.cov_yy, "pc35": cl.cov_aa}  # fmt: skip
+    amcl_v = {
+        **stu,
+        **pose_values(cl.ex, cl.ey, cl.eyaw, "p"),
+        "pc0": cl.cov_xx,
+        "pc1": cl.cov_xy,
+        "pc6": cl.cov_xy,
+        "pc7": cl.cov_yy,
+        "pc35": cl.cov_aa,
+    }
     out = [
         Topic("/odom", "nav_msgs/msg/Odometry", s.t, _rows(tp.odom, odom_v)),
         Topic("/tf", "tf2_msgs/msg/TFMessage", tf_t, tf_rows),
         Topic("/cmd_vel", "geometry_msgs/msg/Twist", s.t, _rows(tp.cmd, {"v": s.v, "w": s.w})),
         Topic("/particle_cloud", "nav2_msgs/msg/ParticleCloud", tu, _rows(tp.cloud, cloud_v)),
-        Topic("/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped", tu,
-              _rows(tp.amcl, amcl_v)),  # fmt: skip
+        Topic(
+            "/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped", tu, _rows(tp.amcl, amcl_v)
+        ),
         _goals(tp.ts, graph, run),
     ]
     if route_topics:
@@ -183,12 +210,15 @@ def _route_msg(ts: Typestore, graph: Graph, t_ns: int, edges: list[int]) -> Any:
         route_cost=float(sum(graph.edges[e].length_m for e in edges)),
         nodes=[
             T["nav2_msgs/msg/RouteNode"](
-                nodeid=n, position=T["geometry_msgs/msg/Point"](
-                    x=graph.nodes[n][0], y=graph.nodes[n][1], z=0.0))
+                nodeid=n,
+                position=T["geometry_msgs/msg/Point"](
+                    x=graph.nodes[n][0], y=graph.nodes[n][1], z=0.0
+                ),
+            )
             for n in nodes
         ],
         edge_ids=np.asarray(edges, dtype=np.uint16),
-    )  # fmt: skip
+    )
 
 
 def _route_topics(ts: Typestore, graph: Graph, run: Run) -> list[Topic]:
@@ -199,8 +229,8 @@ def _route_topics(ts: Typestore, graph: Graph, run: Run) -> list[Topic]:
     fb_rows, fb_t, rt_rows, rt_t = [], [], [], []
     by_leg: dict[int, list[dict[str, Any]]] = {}
     for tr in run.traversals:
-        leg = max(k for k, lg in enumerate(run.legs) if lg["t_ns"] <= tr["entry_ns"])
-        by_leg.setdefault(leg, []).append(tr)
+        at = max(k for k, lg in enumerate(run.legs) if lg["t_ns"] <= tr["entry_ns"])
+        by_leg.setdefault(at, []).append(tr)
     for k, leg in enumerate(run.legs):
         route = _route_msg(ts, graph, leg["t_ns"], leg["edges"])
         rt_rows.append(bytes(ts.serialize_cdr(route, "nav2_msgs/msg/Route")))
@@ -218,10 +248,14 @@ def _route_topics(ts: Typestore, graph: Graph, run: Run) -> list[Topic]:
                 events.append((a["exit_ns"], a["end_node"], b["end_node"], b["edge"]))
         for t, last, nxt, edge in events:
             fb = T["nav2_msgs/action/ComputeAndTrackRoute_Feedback"](
-                last_node_id=last, next_node_id=nxt, current_edge_id=edge, route=route,
+                last_node_id=last,
+                next_node_id=nxt,
+                current_edge_id=edge,
+                route=route,
                 path=T["nav_msgs/msg/Path"](header=_header(ts, t, "map"), poses=[]),
-                operations_triggered=[], rerouted=False,
-            )  # fmt: skip
+                operations_triggered=[],
+                rerouted=False,
+            )
             msg = T[fb_type](goal_id=uuid, feedback=fb)
             fb_rows.append(bytes(ts.serialize_cdr(msg, fb_type)))
             fb_t.append(t)

@@ -81,8 +81,14 @@ def plan_legs(graph: Graph, rng: np.random.Generator, legs: int) -> tuple[int, l
     return first, routes
 
 
-def drive(graph: Graph, robot: Robot, schedule: Schedule, rng: np.random.Generator,
-          start_ns: int, legs: int) -> Run:  # fmt: skip
+def drive(
+    graph: Graph,
+    robot: Robot,
+    schedule: Schedule,
+    rng: np.random.Generator,
+    start_ns: int,
+    legs: int,
+) -> Run:
     """The run's segments and truth from ``start_ns``: a short wait, then each leg."""
     node, routes = plan_legs(graph, rng, legs)
     run = Run()
@@ -102,17 +108,34 @@ def drive(graph: Graph, robot: Robot, schedule: Schedule, rng: np.random.Generat
             factor, rule = schedule.slowdown(e.id, entry)
             t = _along(run, t, e, x, y, v, factor, robot.crawl_step_m, rng)
             x, y = graph.nodes[e.end]
-            run.traversals.append({
-                "edge": e.id, "start_node": e.start, "end_node": e.end,
-                "entry_ns": entry, "exit_ns": t, "length_m": e.length_m,
-                "weight": (t - entry) / S * v / e.length_m, "slowdown": factor, "rule": rule,
-            })  # fmt: skip
+            run.traversals.append(
+                {
+                    "edge": e.id,
+                    "start_node": e.start,
+                    "end_node": e.end,
+                    "entry_ns": entry,
+                    "exit_ns": t,
+                    "length_m": e.length_m,
+                    "weight": (t - entry) / S * v / e.length_m,
+                    "slowdown": factor,
+                    "rule": rule,
+                }
+            )
         t = run.add(t, int(rng.uniform(*robot.goal_wait_s) * S), x, y, yaw, 0.0, 0.0)
     return run
 
 
-def _along(run: Run, t: int, e: Edge, x: float, y: float, v: float, factor: float,
-           step_m: float, rng: np.random.Generator) -> int:  # fmt: skip
+def _along(
+    run: Run,
+    t: int,
+    e: Edge,
+    x: float,
+    y: float,
+    v: float,
+    factor: float,
+    step_m: float,
+    rng: np.random.Generator,
+) -> int:
     """Drive edge ``e`` from its start (x, y): straight at ``v``, or, slowed by ``factor``,
     in ``ceil(L / step_m)`` stretches with stops between them whose total makes the time on the
     edge ``factor`` x L / v."""

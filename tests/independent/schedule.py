@@ -35,10 +35,22 @@ DEFAULT_RECIPE: dict[str, Any] = {
     "start": "2026-10-27",
     "hours": ["07:00", "19:00"],
     "rules": [
-        {"name": "cleaning", "chain": 4, "days": ["tue", "thu"], "from": "14:00", "to": "16:00",
-         "slowdown": 3.0},  # fmt: skip
-        {"name": "lunch", "chain": 3, "days": "weekdays", "from": "12:00", "to": "13:00",
-         "slowdown": 2.5},  # fmt: skip
+        {
+            "name": "cleaning",
+            "chain": 4,
+            "days": ["tue", "thu"],
+            "from": "14:00",
+            "to": "16:00",
+            "slowdown": 3.0,
+        },
+        {
+            "name": "lunch",
+            "chain": 3,
+            "days": "weekdays",
+            "from": "12:00",
+            "to": "13:00",
+            "slowdown": 2.5,
+        },
     ],
 }
 
@@ -116,15 +128,24 @@ def build(recipe: dict[str, Any], graph: Graph) -> Schedule:
                 both.add(rev.id)
         taken |= both
         rules.append(
-            Rule(str(r["name"]), frozenset(both), _days(r.get("days", "all")),
-                 _clock(r.get("from", "00:00")), _clock(r.get("to", "24:00")),
-                 float(r["slowdown"]))  # fmt: skip
+            Rule(
+                str(r["name"]),
+                frozenset(both),
+                _days(r.get("days", "all")),
+                _clock(r.get("from", "00:00")),
+                _clock(r.get("to", "24:00")),
+                float(r["slowdown"]),
+            )
         )
     hours = recipe.get("hours", ["07:00", "19:00"])
     start = recipe.get("start", DEFAULT_RECIPE["start"])
     start = start if isinstance(start, dt.date) else dt.date.fromisoformat(str(start))
-    return Schedule(str(recipe.get("timezone", DEFAULT_RECIPE["timezone"])), start,
-                    (_clock(hours[0]), _clock(hours[1])), tuple(rules))  # fmt: skip
+    return Schedule(
+        str(recipe.get("timezone", DEFAULT_RECIPE["timezone"])),
+        start,
+        (_clock(hours[0]), _clock(hours[1])),
+        tuple(rules),
+    )
 
 
 def shortest_paths(graph: Graph, source: int) -> dict[int, list[Edge]]:
@@ -155,21 +176,23 @@ def shortest_paths(graph: Graph, source: int) -> dict[int, list[Edge]]:
 
 def busy_chain(graph: Graph, n: int, avoid: set[int]) -> list[int]:
     """``n`` consecutive edges of some shortest path, the window most used by all shortest
-    paths, none in ``avoid`` (nor its reverse)."""
+    paths, none in ``avoid``; on a graph too small for ``n``, the longest such chain there is
+    (none at all: empty)."""
     usage: dict[int, int] = {}
     every = [p for s in sorted(graph.nodes) for p in shortest_paths(graph, s).values()]
     for p in every:
         for e in p:
             usage[e.id] = usage.get(e.id, 0) + 1
-    best: tuple[int, list[int]] = (-1, [])
-    for p in every:
-        for i in range(len(p) - n + 1):
-            ids = [e.id for e in p[i : i + n]]
-            if avoid.intersection(ids):
-                continue
-            score = sum(usage[e] for e in ids)
-            if score > best[0] or (score == best[0] and ids < best[1]):
-                best = (score, ids)
-    if not best[1]:
-        raise ValueError(f"{graph.name}: no chain of {n} edges free for a schedule rule")
-    return best[1]
+    for m in range(n, 0, -1):
+        best: tuple[int, list[int]] = (-1, [])
+        for p in every:
+            for i in range(len(p) - m + 1):
+                ids = [e.id for e in p[i : i + m]]
+                if avoid.intersection(ids):
+                    continue
+                score = sum(usage[e] for e in ids)
+                if score > best[0] or (score == best[0] and ids < best[1]):
+                    best = (score, ids)
+        if best[1]:
+            return best[1]
+    return []

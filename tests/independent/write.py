@@ -58,8 +58,14 @@ def _state(job: Job) -> dict[str, Any]:
     if _STATE.get("job") != job:
         g, sched, starts = _setup(job)
         ts = bagio.typestore()
-        _STATE.update(job=job, graph=g, sched=sched, starts=starts, ts=ts,
-                      tp=messages.Templates(ts, amcl.Localiser().particles))  # fmt: skip
+        _STATE.update(
+            job=job,
+            graph=g,
+            sched=sched,
+            starts=starts,
+            ts=ts,
+            tp=messages.Templates(ts, amcl.Localiser().particles),
+        )
     return _STATE
 
 
@@ -80,13 +86,21 @@ def write_run(job: Job, i: int) -> dict[str, Any]:
     folder = out / "raw" / name
     if folder.exists():
         shutil.rmtree(folder)
-    bagio.write_bag(st["ts"], folder, messages.topics(st["tp"], g, run, s, od, cl, job.route_topics))
+    bagio.write_bag(
+        st["ts"], folder, messages.topics(st["tp"], g, run, s, od, cl, job.route_topics)
+    )
     truth = {
-        "bag": name, "graph": g.name, "nominal_speed_m_s": job.speed_m_s,
-        "timezone": st["sched"].timezone, "start_ns": run.t0[0], "end_ns": run.end_ns,
-        "updates": int(cl.idx.size), "bimodal_updates": int(cl.bimodal.sum()),
-        "legs": run.legs, "traversals": run.traversals,
-    }  # fmt: skip
+        "bag": name,
+        "graph": g.name,
+        "nominal_speed_m_s": job.speed_m_s,
+        "timezone": st["sched"].timezone,
+        "start_ns": run.t0[0],
+        "end_ns": run.end_ns,
+        "updates": int(cl.idx.size),
+        "bimodal_updates": int(cl.bimodal.sum()),
+        "legs": run.legs,
+        "traversals": run.traversals,
+    }
     (out / TRUTH_DIR / f"{name}.json").write_text(json.dumps(truth, indent=1) + "\n")
     return truth
 
@@ -98,13 +112,24 @@ def write_dataset(job: Job, jobs: int = 1, progress: bool = True) -> list[dict[s
     g, sched, _ = _setup(job)
     shutil.copyfile(job.graph_path, out / "graph.geojson")
     settings = {
-        **asdict(job), "graph": g.name,
-        "robot": asdict(robot.Robot(speed_m_s=job.speed_m_s)), "localiser": asdict(amcl.Localiser()),
-        "timezone": sched.timezone, "start": sched.start.isoformat(),
-        "rules": [{"name": r.name, "edges": sorted(r.edges), "days": sorted(r.days),
-                   "from_s": r.start_s, "to_s": r.end_s, "slowdown": r.slowdown}
-                  for r in sched.rules],
-    }  # fmt: skip
+        **{k: v for k, v in asdict(job).items() if k != "out"},
+        "graph": g.name,
+        "robot": asdict(robot.Robot(speed_m_s=job.speed_m_s)),
+        "localiser": asdict(amcl.Localiser()),
+        "timezone": sched.timezone,
+        "start": sched.start.isoformat(),
+        "rules": [
+            {
+                "name": r.name,
+                "edges": sorted(r.edges),
+                "days": sorted(r.days),
+                "from_s": r.start_s,
+                "to_s": r.end_s,
+                "slowdown": r.slowdown,
+            }
+            for r in sched.rules
+        ],
+    }
     (out / TRUTH_DIR / "writer.json").write_text(json.dumps(settings, indent=1) + "\n")
     t0 = time.monotonic()
     truths: list[dict[str, Any]] = []
@@ -123,8 +148,11 @@ def write_dataset(job: Job, jobs: int = 1, progress: bool = True) -> list[dict[s
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tests.independent.write", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="python -m tests.independent.write",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--graph", required=True, help="GeoJSON path, public stem or hand-made name")
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--days", type=int, default=7)
@@ -136,8 +164,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="worker processes")
     a = ap.parse_args(argv)
     path = graphs.resolve(a.graph, a.out)
-    job = Job(str(path.resolve()), str(a.out), a.seed, a.runs, a.days,
-              str(a.schedule) if a.schedule else None, a.route_topics, a.speed)  # fmt: skip
+    job = Job(
+        str(path.resolve()),
+        str(a.out),
+        a.seed,
+        a.runs,
+        a.days,
+        str(a.schedule) if a.schedule else None,
+        a.route_topics,
+        a.speed,
+    )
     t0 = time.monotonic()
     truths = write_dataset(job, jobs=max(1, min(a.jobs, os.cpu_count() or 1)))
     n = sum(len(t["traversals"]) for t in truths)
