@@ -57,8 +57,16 @@ def test_every_message_of_every_bag_deserializes(depot_bags: Path) -> None:
         assert (bag / "metadata.yaml").is_file() and list(bag.glob("*.mcap"))
         msgs = _read(bag)
         counts = Counter({k: len(v) for k, v in msgs.items()})
-        assert set(counts) == {"/odom", "/tf", "/cmd_vel", "/particle_cloud", "/amcl_pose",
-                               "/goal_pose", FEEDBACK_TOPIC, ROUTE_TOPIC}  # fmt: skip
+        assert set(counts) == {
+            "/odom",
+            "/tf",
+            "/cmd_vel",
+            "/particle_cloud",
+            "/amcl_pose",
+            "/goal_pose",
+            FEEDBACK_TOPIC,
+            ROUTE_TOPIC,
+        }
         assert counts["/odom"] == counts["/cmd_vel"] and counts["/odom"] > 200
         # 20 Hz odometry, stamps = log times, UTC of the default start (October 2026)
         stamps = np.array([t for t, _ in msgs["/odom"]])
@@ -142,8 +150,9 @@ def test_truth_starts_after_the_turn_and_ends_at_the_node(tmp_path: Path) -> Non
     assert slowed > 0
 
 
-def _segments_cross(p: tuple[float, float], q: tuple[float, float], r: tuple[float, float],
-                    s: tuple[float, float]) -> bool:  # fmt: skip
+def _segments_cross(
+    p: tuple[float, float], q: tuple[float, float], r: tuple[float, float], s: tuple[float, float]
+) -> bool:
     def side(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
         return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 
@@ -170,8 +179,9 @@ def test_hand_made_graphs_have_their_shapes() -> None:
     c = g["crossing"]
     assert any(
         _segments_cross(c.nodes[a.start], c.nodes[a.end], c.nodes[b.start], c.nodes[b.end])
-        for a in c.edges.values() for b in c.edges.values()
-    )  # fmt: skip
+        for a in c.edges.values()
+        for b in c.edges.values()
+    )
     lengths = [e.length_m for e in g["long_short"].edges.values()]
     assert max(lengths) >= 20 and min(lengths) <= 0.6 + 1e-9
     ow = g["one_way"]
