@@ -89,6 +89,10 @@ class DataPaths:
         return self.root / "events"
 
     @property
+    def health(self) -> Path:
+        return self.root / "health"
+
+    @property
     def recoveries(self) -> Path:
         return self.root / "recoveries"
 

@@ -46,7 +46,9 @@ from pipeline.core.atomic import write_atomic
 from pipeline.core.errors import SchemaError
 from pipeline.core.paths import DataPaths
 
-TABLES = ("traces", "steps", "beliefs", "truth", "viterbi", "events", "recoveries", "rejects")
+TABLES = (
+    "traces", "steps", "beliefs", "truth", "viterbi", "events", "health", "recoveries", "rejects",
+)  # fmt: skip
 LEAF_TRACES = 2000
 ROW_GROUP = 65536
 FORMAT = 1

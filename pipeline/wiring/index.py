@@ -31,7 +31,7 @@ from pipeline.core.tables import PART
 
 FORMAT = "2"
 # the partitions process_trace decides from (run._OUTPUTS: it reruns a stage whose are gone)
-TABLES = ("traces", "steps", "beliefs", "viterbi", "events")
+TABLES = ("traces", "steps", "beliefs", "viterbi", "events", "health")
 STAGES = ("ingest", "viterbi", "traversals")
 _MISSING = (-1, -1, -1)
 _SCHEMA = pa.schema(

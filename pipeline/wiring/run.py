@@ -64,13 +64,18 @@ class Settings:
     # would settle them are in the part that was lost (measured: 14 of 202 such events differ
     # from the whole trace's; with 30 steps dropped, 2 do)
     partial_tail: int = 30
+    # how a bag's traversals are recovered: auto (stages/recover: a bag's own choice), arcs or cells
+    bag_recovery: str = "auto"
 
     def key(self, stage: str) -> str:
         """The stage's code fingerprint, settings and the schemas of what it writes."""
         own = {
             "ingest": (f"{self.max_inflate}", ("steps", "beliefs", "truth", "traces")),
             "viterbi": (f"{self.threshold!r}", ("viterbi",)),
-            "traversals": (f"{self.blame.value}/{self.partial_tail}", ("events",)),
+            "traversals": (
+                f"{self.blame.value}/{self.partial_tail}/{self.bag_recovery}",
+                ("events", "health"),
+            ),
         }[stage]
         return f"{stage}/{stage_code(stage)}/{own[0]}/{tables.schema_hash(*own[1])}"
 
@@ -88,7 +93,7 @@ def stage_code(stage: str) -> str:
         ),
         "viterbi": (("stages/viterbi", "formats/catalog"), [], (viterbi_stage,)),
         "traversals": (
-            ("stages/traversals", "stages/viterbi", "formats/catalog"),
+            ("stages/traversals", "stages/viterbi", "stages/recover/stage", "formats/catalog"),
             [],
             (traversals_stage, settled_events),
         ),
@@ -135,7 +140,7 @@ def _fail(dp: DataPaths, stage: str, trace: str, file: str, exc: Exception, key:
 _OUTPUTS = {
     "ingest": ("steps", "beliefs", "traces"),
     "viterbi": ("viterbi",),
-    "traversals": ("events",),
+    "traversals": ("events", "health"),
 }
 
 
@@ -205,23 +210,39 @@ def viterbi_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Ma
 
 def traversals_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Manifest:
     """Arc-traversal events of one trace from its Viterbi paths -> its events partition."""
+    from pipeline.stages.recover import bag_events, cells_health, recovery_method
     from pipeline.stages.viterbi import runs_to_all_states
 
     row = trace_row(dp, trace)
     try:
         model = trace_model(dp, trace)
         steps = tables.read_partition("steps", dp.steps, trace)
-        runs = tables.read_partition("viterbi", dp.viterbi, trace)
-        paths = runs_to_all_states(runs, what=f"viterbi of {trace}")
+        if recovery_method(row, settings.bag_recovery) == "arcs":
+            raw = Path(str(row["file"]))
+            events, health = bag_events(
+                raw if raw.is_absolute() else dp.root / raw,
+                dp.root,
+                steps,
+                model.world,
+                trace_zone(dp, trace),
+            )
+        else:
+            runs = tables.read_partition("viterbi", dp.viterbi, trace)
+            paths = runs_to_all_states(runs, what=f"viterbi of {trace}")
+            events = runs_events(
+                model, CellRoutes(model), runs, paths, steps, settings.blame, trace_zone(dp, trace)
+            )
+            health = None
     except (TraceError, SchemaError) as exc:
         return _fail(dp, "traversals", trace, str(row["file"]), exc, key)
-    events = runs_events(
-        model, CellRoutes(model), runs, paths, steps, settings.blame, trace_zone(dp, trace)
-    )
     if row["partial"]:
         events = settled_events(events, int(str(row["n_steps"])), settings.partial_tail)
+    if health is None or row["partial"]:
+        health = cells_health(model.world, events, steps, "arcs" if health is not None else "cells")
     tables.write_partition("events", dp.events, trace, events)
-    m = Manifest("traversals", trace, "ok", rows={"events": events.height}, key=key)
+    tables.write_partition("health", dp.health, trace, health)
+    warning = str(health["warning"][0])
+    m = Manifest("traversals", trace, "ok", warning, rows={"events": events.height}, key=key)
     write_manifest(dp, m)
     return m
 
@@ -273,8 +294,7 @@ def _process_trace(
     ]
     for stage, fn in stage_fns:
         if not m.usable:
-            for name, folder in (("viterbi", dp.viterbi), ("events", dp.events)):
-                del name
+            for folder in (dp.viterbi, dp.events, dp.health):
                 tables.remove_partition(folder, trace)
             break
         key = f"{key}|{settings.key(stage)}"
@@ -611,6 +631,11 @@ def _report(results: Iterable[Result], total: int, t0: float, progress: bool) ->
             )
             for m in bad:
                 print(f"  {m.stage} {m.status}: {m.reason}", file=sys.stderr, flush=True)
+            for m in ran:  # an implausible recovery (stages/recover/health.py)
+                if m.stage == "traversals" and m.status == "ok" and m.reason:
+                    print(
+                        f"  warning: implausible recovery: {m.reason}", file=sys.stderr, flush=True
+                    )
     return out
 
 

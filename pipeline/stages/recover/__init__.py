@@ -2,5 +2,6 @@
 
 from pipeline.stages.recover.events import recover_bag
 from pipeline.stages.recover.health import trace_health
+from pipeline.stages.recover.stage import bag_events, cells_health, recovery_method
 
-__all__ = ["recover_bag", "trace_health"]
+__all__ = ["bag_events", "cells_health", "recover_bag", "recovery_method", "trace_health"]

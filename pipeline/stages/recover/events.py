@@ -10,7 +10,7 @@ prior arc the one driven before. Every event has support 1 (one path) and blame 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import polars as pl
@@ -23,10 +23,8 @@ from pipeline.model.world import World
 from pipeline.stages.recover import track
 from pipeline.stages.recover.decode import decode
 from pipeline.stages.recover.health import moving_intervals, trace_health
-from pipeline.stages.traversals import Blame, Visit, traversals
 
 MOVING_M_S = 0.05  # odometry speeds above this count as moving
-NODE_ZONE_M = 0.5  # a node's cell in the paper's model: half of its 1 m side
 
 
 def _cloud(contents: BagContents, n: int) -> tuple[np.ndarray, ...]:
@@ -53,9 +51,6 @@ def top_speed(contents: BagContents, nominal_m_s: float) -> float:
     return max(nominal_m_s, fastest)
 
 
-NODE_TIME = ("none", "shared")
-
-
 @dataclass(frozen=True)
 class Charged:
     """A traversal as the events table takes it: its times and what it is charged."""
@@ -71,26 +66,15 @@ class Charged:
     blame: str
 
 
-def node_time_of(contents: BagContents) -> str:
-    """How the bag's traversals are timed: ``none`` (node to node: the time standing or
-    turning at a node is no arc's) unless the bag says ``sitcost.node_time: shared`` (the
-    paper's convention, which the simulator's truth channel follows)."""
-    got = contents.custom.get("sitcost.node_time", "none")
-    return got if got in NODE_TIME else "none"
-
-
 def recover_bag(
     contents: BagContents,
     steps: pl.DataFrame,
     world: World,
     tz: str,
     am: ArcModel | None = None,
-    blame: Blame = Blame.CONNECTION,
-    node_time: str | None = None,
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
     """The events (schema ``events``) and the health row (schema ``health``) of one bag whose
-    steps (schema ``steps``) ingest wrote; ``node_time`` (default: node_time_of the bag) says
-    how time at a node is charged."""
+    steps (schema ``steps``) ingest wrote."""
     am = am or arc_model(world)
     t = steps["t_ns"].to_numpy().astype(np.int64)
     n = t.size
@@ -107,18 +91,20 @@ def recover_bag(
     node_o = track.crossings(am, els, p, o_step, delta, means)
     drives = track.drives(am, els, node_o, t, t_od, o_od)
     speed = steps["commanded_speed_cm_s"].to_numpy()
-    legs = steps["leg"].to_numpy()
-    if (node_time or node_time_of(contents)) == "shared":
-        charged = shared(am, drives, speed, legs, blame, t_od, o_od)
-    else:
-        charged = [
-            Charged(
-                "traversal", int(am.arc_ids[d.arc]), d.entry_step, d.exit_step, d.entry_ns,
-                d.exit_ns, (d.exit_ns - d.entry_ns) / 1e9, -1, "none",
-            )  # fmt: skip
-            for d in drives
-        ]
-        charged = _priors(charged)
+    charged = [
+        Charged(
+            "traversal",
+            int(am.arc_ids[d.arc]),
+            d.entry_step,
+            d.exit_step,
+            d.entry_ns,
+            d.exit_ns,
+            (d.exit_ns - d.entry_ns) / 1e9,
+            int(am.arc_ids[drives[i - 1].arc]) if i else -1,
+            "none",
+        )
+        for i, d in enumerate(drives)
+    ]
     events = _events(charged, steps, world, tz)
     lengths = {a.id: a.length for a in world.arcs.values()}
     dt = np.diff(t_od) / 1e9
@@ -128,73 +114,6 @@ def recover_bag(
         "arcs", events, lengths, top_speed(contents, float(np.max(speed)) / 100.0), lo, hi
     )
     return events, health
-
-
-def _priors(charged: list[Charged]) -> list[Charged]:
-    """Each traversal's prior arc: the one driven before it (-1 for the first)."""
-    return [replace(c, prior_arc=charged[i - 1].arc if i else -1) for i, c in enumerate(charged)]
-
-
-def shared(
-    am: ArcModel,
-    drives: list[track.Drive],
-    speed_cm_s: np.ndarray,
-    legs: np.ndarray,
-    blame: Blame,
-    t_od: np.ndarray,
-    o_od: np.ndarray,
-) -> list[Charged]:
-    """The paper's convention (stages/traversals.py): the time in a node's cell (within
-    NODE_ZONE_M of the node, standing and turning included) between two drives of one leg is
-    split between them in proportion to their expected times, and a detour (back at a node
-    already passed within the leg) is charged by the blame policy."""
-
-    def when(o: float) -> int:
-        return int(np.interp(o, o_od, t_od.astype(np.float64)))
-
-    lo = [d.entry_ns for d in drives]
-    hi = [d.exit_ns for d in drives]
-    core_lo, core_hi = [], []
-    for d in drives:
-        z = min(NODE_ZONE_M, 0.5 * (d.o_end - d.o_start))
-        core_lo.append(max(when(d.o_start + z), d.entry_ns))
-        core_hi.append(min(max(when(d.o_end - z), core_lo[-1]), d.exit_ns))
-    times = [(b - a) / 1e9 for a, b in zip(core_lo, core_hi, strict=True)]
-    for i, d in enumerate(drives):
-        if i == 0 or drives[i - 1].end_el != d.start_el:  # the path's first arc: no share
-            times[i] += (core_lo[i] - d.entry_ns) / 1e9
-            lo[i] = d.entry_ns
-    for i in range(1, len(drives)):
-        a, b = drives[i - 1], drives[i]
-        if a.end_el != b.start_el:
-            continue
-        dwell = (core_lo[i] - core_hi[i - 1]) / 1e9
-        if int(legs[a.entry_step]) != int(legs[b.entry_step]):
-            # a leg's goal: its stop and the turn onto the next leg are the task's
-            times[i - 1] += (a.exit_ns - core_hi[i - 1]) / 1e9
-            times[i] += (core_lo[i] - b.entry_ns) / 1e9
-            continue
-        v = max(float(speed_cm_s[b.entry_step]), 1e-6)
-        ea, eb = float(am.length[a.arc]) / v, float(am.length[b.arc]) / v
-        times[i - 1] += dwell * ea / (ea + eb)
-        times[i] += dwell * eb / (ea + eb)
-        hi[i - 1] = lo[i] = core_hi[i - 1] + int(dwell * 1e9 * ea / (ea + eb))
-    if drives:
-        times[-1] += (drives[-1].exit_ns - core_hi[-1]) / 1e9
-    visits = [
-        Visit(int(am.arc_ids[d.arc]), int(am.start[d.arc]), int(am.end[d.arc]), d.entry_step,
-              d.exit_step, times[i], times[i])  # fmt: skip
-        for i, d in enumerate(drives)
-    ]
-    at = {(v.arc, v.entry_step): i for i, v in enumerate(visits)}
-    out = []
-    for tr in traversals(visits, legs, blame):
-        i = at[(tr.arc, tr.entry_step)]
-        out.append(
-            Charged(tr.kind, tr.arc, tr.entry_step, tr.exit_step, lo[i], hi[i], tr.time_s,
-                    tr.prior_arc, tr.blame)  # fmt: skip
-        )
-    return out
 
 
 def _events(charged: list[Charged], steps: pl.DataFrame, world: World, tz: str) -> pl.DataFrame:

@@ -63,7 +63,9 @@ class Drive:
     o_end: float  # and at its end node
 
 
-def _route(am: ArcModel, a: int, b: int, delta: float) -> tuple[list[tuple[str, int, float]], float]:
+def _route(
+    am: ArcModel, a: int, b: int, delta: float
+) -> tuple[list[tuple[str, int, float]], float]:
     """The walk tokens (("node", n, dist) reached, ("arc", d, dist) entered) from state a to b
     whose route distance is nearest ``delta``, and that distance (inf: none within reach)."""
     best: tuple[float, list[tuple[str, int, float]], float] = (np.inf, [], np.inf)
@@ -121,7 +123,9 @@ def walk(am: ArcModel, path: np.ndarray, delta: np.ndarray) -> tuple[list[Elemen
     # show the robot at it (before the first update, after the last)
     if els[-1].kind == "arc":
         d = els[-1].id
-        els.append(Element("node", int(am.end[d]), [], p[-1] + am.length[d] - am.offset(int(path[-1]))))
+        els.append(
+            Element("node", int(am.end[d]), [], p[-1] + am.length[d] - am.offset(int(path[-1])))
+        )
     if els[0].kind == "arc":
         els.insert(0, Element("node", int(am.start[els[0].id]), [], -am.offset(first)))
     return els, p
@@ -137,7 +141,12 @@ def odometry_distance(
     """The odometry's driven distance at each sample (n,) m, monotone, standstill exact: the
     reported speed integrated where the odometry reports one (a drifting frame moves the
     position of a robot that stands still), else the position increments."""
-    if vx is not None and vx.size == t_ns.size and np.isfinite(vx).all() and (np.abs(vx) > 0.01).any():
+    if (
+        vx is not None
+        and vx.size == t_ns.size
+        and np.isfinite(vx).all()
+        and (np.abs(vx) > 0.01).any()
+    ):
         dt = np.diff(t_ns) / 1e9
         inc = np.abs(vx[1:]) * dt
     else:
@@ -163,7 +172,9 @@ def local_means(
     return out
 
 
-def _fit(am: ArcModel, d: int, steps: list[int], o: np.ndarray, m: np.ndarray) -> tuple[float, float]:
+def _fit(
+    am: ArcModel, d: int, steps: list[int], o: np.ndarray, m: np.ndarray
+) -> tuple[float, float]:
     """(odometry distance at the arc's start, at its end) from its updates' local means."""
     sx, sy = am.state_x[am.start[d]], am.state_y[am.start[d]]
     h = am.heading[d]
@@ -195,7 +206,9 @@ def crossings(
     for i, e in enumerate(els):
         if e.kind != "node":
             continue
-        still = [k for k in e.steps if delta[k] < 0.02 or (k + 1 < delta.size and delta[k + 1] < 0.02)]
+        still = [
+            k for k in e.steps if delta[k] < 0.02 or (k + 1 < delta.size and delta[k + 1] < 0.02)
+        ]
         if still:
             out[i] = float(np.median(o_step[still]))
             continue

@@ -1,0 +1,71 @@
+"""Which recovery a trace gets, and the glue that runs the arc recovery on one bag.
+
+A ROS 2 bag is recovered on its own arc-position model (``arcs``) unless it says otherwise in
+its custom data (``sitcost.recovery: cells``), or was written by sitcost's simulator (it
+carries ``sitcost.seed``): that robot moves from cell centre to cell centre of the paper's
+1 m grid and its truth is in the paper's states, so its bags keep the paper's recovery, as
+native traces do (``cells``: Viterbi paths over the cells, stages/traversals.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+import polars as pl
+
+from pipeline.formats.rosbag import load_config, read_bag
+from pipeline.model.arcs import ArcModel, arc_model
+from pipeline.model.world import World
+from pipeline.stages.recover.events import recover_bag
+from pipeline.stages.recover.health import moving_intervals, trace_health
+
+METHODS = ("auto", "arcs", "cells")
+BAG_FORMATS = ("rosbag2", "ros2-mcap")
+MOVING_CM_S = 5.0  # a step whose measured speed is above this is moving
+
+_MODELS: dict[str, ArcModel] = {}
+
+
+def recovery_method(row: dict[str, Any], setting: str = "auto") -> str:
+    """``arcs`` or ``cells`` for a trace (its traces row), given the setting (METHODS)."""
+    if setting not in METHODS:
+        raise ValueError(f"bag recovery {setting!r}: expected one of {METHODS}")
+    meta = orjson.loads(str(row["meta"])) if row.get("meta") else {}
+    if meta.get("format") not in BAG_FORMATS:
+        return "cells"
+    if setting != "auto":
+        return setting
+    own = meta.get("sitcost.recovery")
+    if own in ("arcs", "cells"):
+        return str(own)
+    return "cells" if "sitcost.seed" in meta else "arcs"
+
+
+def _model(world: World) -> ArcModel:
+    got = _MODELS.get(world.hash)
+    if got is None:
+        got = _MODELS[world.hash] = arc_model(world)
+    return got
+
+
+def bag_events(
+    bag: Path, root: Path, steps: pl.DataFrame, world: World, tz: str
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Events and health of one bag (re-read from ``bag`` with the dataset's config)."""
+    contents = read_bag(bag, load_config(root), label=str(bag))
+    return recover_bag(contents, steps, world, tz, _model(world))
+
+
+def cells_health(
+    world: World, events: pl.DataFrame, steps: pl.DataFrame, method: str
+) -> pl.DataFrame:
+    """The health row of a trace from its steps alone (measured speed per step)."""
+    t = steps["t_ns"].to_numpy().astype(np.int64)
+    moving = steps["measured_speed_cm_s"].to_numpy() > MOVING_CM_S
+    lo, hi = moving_intervals(t, moving)
+    top = float(steps["commanded_speed_cm_s"].max() or 0.0) / 100.0  # type: ignore[arg-type]
+    lengths = {a.id: a.length for a in world.arcs.values()}
+    return trace_health(method, events, lengths, top, lo, hi)
