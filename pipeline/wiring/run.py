@@ -64,7 +64,7 @@ class Settings:
     # would settle them are in the part that was lost (measured: 14 of 202 such events differ
     # from the whole trace's; with 30 steps dropped, 2 do)
     partial_tail: int = 30
-    # how a bag's traversals are recovered: auto (stages/recover: a bag's own choice), arcs or cells
+    # how a bag's traversals are recovered (stages/recover/stage.py): auto, arcs, route or cells
     bag_recovery: str = "auto"
 
     def key(self, stage: str) -> str:
@@ -217,15 +217,16 @@ def traversals_stage(dp: DataPaths, trace: str, settings: Settings, key: str) ->
     try:
         model = trace_model(dp, trace)
         steps = tables.read_partition("steps", dp.steps, trace)
-        if recovery_method(row, settings.bag_recovery) == "arcs":
+        method = recovery_method(row, settings.bag_recovery)
+        if method in ("arcs", "route"):
             raw = Path(str(row["file"]))
             events, health = bag_events(
                 raw if raw.is_absolute() else dp.root / raw,
                 dp.root,
                 steps,
                 model.world,
-                trace_zone(dp, trace),
-            )
+                trace_zone(dp, trace), method,
+            )  # fmt: skip
         else:
             runs = tables.read_partition("viterbi", dp.viterbi, trace)
             paths = runs_to_all_states(runs, what=f"viterbi of {trace}")

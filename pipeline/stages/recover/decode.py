@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from pipeline.model.arcs import GRID_M, ArcModel
+from pipeline.stages.recover.route import ROUTE_PENALTY
 
 SIGMA_M = 0.2  # emission kernel around a particle, m
 KAPPA = 2.0  # von Mises concentration of the heading term
@@ -113,8 +114,14 @@ def _viterbi(
     gy: int,
     gptr: np.ndarray,
     gstate: np.ndarray,
+    start: np.ndarray,
+    route_ptr: np.ndarray,
+    route_arc: np.ndarray,
+    route_penalty: float,
 ) -> np.ndarray:
     n_steps = delta.size
+    arc_ok = np.zeros(length.size, dtype=np.bool_)
+    node_ok = np.zeros(out_ptr.size - 1, dtype=np.bool_)
     n = sx.size
     mark = np.full(n, -1, dtype=np.int64)
     touched = np.empty(n, dtype=np.int64)
@@ -198,6 +205,18 @@ def _viterbi(
             score[s] = new[s] + em[s] if new[s] > -1e299 else -1e300
         for i in range(cnt):
             em[touched[i]] = LOG_FLOOR
+        if route_ptr[k + 1] > route_ptr[k]:  # the route server names the edge driven
+            for q in range(route_ptr[k], route_ptr[k + 1]):
+                d = route_arc[q]
+                arc_ok[d] = True
+                node_ok[start[d]] = True
+                node_ok[end[d]] = True
+            for s in range(n):
+                ok = arc_ok[sarc[s]] if sarc[s] >= 0 else node_ok[s]
+                if not ok:
+                    score[s] -= route_penalty
+            arc_ok[:] = False
+            node_ok[:] = False
     path = np.empty(n_steps, dtype=np.int32)
     path[-1] = np.argmax(score)
     for k in range(n_steps - 1, 0, -1):
@@ -213,10 +232,15 @@ def decode(
     yaw: np.ndarray,
     weight: np.ndarray,
     delta: np.ndarray,
+    route: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """The most likely state of each step (K,) int32, from the clouds (particles
     ``offsets[k]:offsets[k+1]``, map frame m/rad, weights >= 0) and the odometry distance since
-    the previous step ``delta`` (K,) m."""
+    the previous step ``delta`` (K,) m; ``route``: the directed arcs the route server tracks at
+    each step (route.step_mask), as evidence."""
+    ptr, arcs = (
+        route if route is not None else (np.zeros(offsets.size, np.int64), np.zeros(0, np.int64))
+    )
     w = np.asarray(weight, dtype=np.float64)
     step = np.repeat(np.arange(offsets.size - 1), np.diff(offsets))
     tot = np.bincount(step, weights=w, minlength=offsets.size - 1)
@@ -249,5 +273,9 @@ def decode(
             am.grid_shape[1],
             am.grid_ptr,
             am.grid_state,
+            am.start,
+            ptr.astype(np.int64),
+            arcs.astype(np.int64),
+            ROUTE_PENALTY,
         )
     )

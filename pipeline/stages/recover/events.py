@@ -23,6 +23,7 @@ from pipeline.model.world import World
 from pipeline.stages.recover import track
 from pipeline.stages.recover.decode import decode
 from pipeline.stages.recover.health import moving_intervals, trace_health
+from pipeline.stages.recover.route import RouteFeedback, agreement, step_mask
 
 MOVING_M_S = 0.05  # odometry speeds above this count as moving
 
@@ -72,9 +73,12 @@ def recover_bag(
     world: World,
     tz: str,
     am: ArcModel | None = None,
+    feedback: RouteFeedback | None = None,
+    use_route: bool = False,
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
     """The events (schema ``events``) and the health row (schema ``health``) of one bag whose
-    steps (schema ``steps``) ingest wrote."""
+    steps (schema ``steps``) ingest wrote; ``feedback``: the route server's, if the bag has it
+    (its agreement goes to the health row), taken as evidence where ``use_route``."""
     am = am or arc_model(world)
     t = steps["t_ns"].to_numpy().astype(np.int64)
     n = t.size
@@ -85,7 +89,8 @@ def recover_bag(
     o_od = track.odometry_distance(t_od, od.cols["x"], od.cols["y"], od.cols.get("vx"))
     o_step = np.interp(t.astype(np.float64), t_od.astype(np.float64), o_od)
     delta = np.r_[0.0, np.diff(o_step)]
-    path = decode(am, off, x, y, yaw, w, delta)
+    mask = step_mask(am, world, feedback, t) if use_route and feedback is not None else None
+    path = decode(am, off, x, y, yaw, w, delta, mask)
     els, p = track.walk(am, path, delta)
     means = track.local_means(am, path, off, x, y, w)
     node_o = track.crossings(am, els, p, o_step, delta, means)
@@ -111,7 +116,13 @@ def recover_bag(
     v = np.r_[0.0, np.diff(o_od) / np.where(dt > 0, dt, np.inf)]
     lo, hi = moving_intervals(t_od, v > MOVING_M_S)
     health = trace_health(
-        "arcs", events, lengths, top_speed(contents, float(np.max(speed)) / 100.0), lo, hi
+        "arcs+route" if mask is not None else "arcs",
+        events,
+        lengths,
+        top_speed(contents, float(np.max(speed)) / 100.0),
+        lo,
+        hi,
+        agreement(events, world, feedback),
     )
     return events, health
 

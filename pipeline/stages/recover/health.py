@@ -10,6 +10,7 @@ from pipeline.core import tables
 
 TOO_FAST = 2.0  # a traversal faster than this many times the top speed is impossible
 EXPLAINED_MIN = 0.8  # a plausible trace's events explain at least this share of moving time
+AGREEMENT_MIN = 0.9  # and the route server, where recorded, agrees on this share of them
 
 
 def overlap(entry_ns: np.ndarray, exit_ns: np.ndarray) -> tuple[float, int]:
@@ -64,9 +65,10 @@ def trace_health(
     top_speed_m_s: float,
     move_lo: np.ndarray,
     move_hi: np.ndarray,
+    route_agreement: float = float("nan"),
 ) -> pl.DataFrame:
     """The health row of one trace from its events (schema ``events``), the arcs' lengths (m),
-    the top speed and the intervals when the robot moved (ns)."""
+    the top speed, the intervals when the robot moved (ns) and the route server's agreement."""
     tr = events.filter(pl.col("kind") == "traversal")
     lo = tr["entry_ns"].to_numpy().astype(np.int64)
     hi = tr["exit_ns"].to_numpy().astype(np.int64)
@@ -82,6 +84,8 @@ def trace_health(
         why.append(f"{fast} of {tr.height} traversals faster than {TOO_FAST:g}x the top speed")
     if moving > 0 and share < EXPLAINED_MIN:
         why.append(f"traversals explain {share:.0%} of the {moving:.0f} s moving")
+    if route_agreement < AGREEMENT_MIN:  # (NaN: no route server to ask)
+        why.append(f"the route server agrees on {route_agreement:.0%} of the traversals")
     df = pl.DataFrame(
         {
             "method": [method],
@@ -92,6 +96,7 @@ def trace_health(
             "n_too_fast": [fast],
             "moving_s": [moving],
             "explained_share": [share],
+            "route_agreement": [route_agreement],
             "plausible": [not why],
             "warning": ["; ".join(why)],
         }

@@ -21,8 +21,9 @@ from pipeline.model.arcs import ArcModel, arc_model
 from pipeline.model.world import World
 from pipeline.stages.recover.events import recover_bag
 from pipeline.stages.recover.health import moving_intervals, trace_health
+from pipeline.stages.recover.route import has_feedback, read_feedback
 
-METHODS = ("auto", "arcs", "cells")
+METHODS = ("auto", "arcs", "route", "cells")
 BAG_FORMATS = ("rosbag2", "ros2-mcap")
 MOVING_CM_S = 5.0  # a step whose measured speed is above this is moving
 
@@ -30,7 +31,8 @@ _MODELS: dict[str, ArcModel] = {}
 
 
 def recovery_method(row: dict[str, Any], setting: str = "auto") -> str:
-    """``arcs`` or ``cells`` for a trace (its traces row), given the setting (METHODS)."""
+    """``arcs``, ``route`` or ``cells`` for a trace (its traces row), given the setting
+    (METHODS; ``route`` = arcs with the route server's feedback as evidence)."""
     if setting not in METHODS:
         raise ValueError(f"bag recovery {setting!r}: expected one of {METHODS}")
     meta = orjson.loads(str(row["meta"])) if row.get("meta") else {}
@@ -39,7 +41,7 @@ def recovery_method(row: dict[str, Any], setting: str = "auto") -> str:
     if setting != "auto":
         return setting
     own = meta.get("sitcost.recovery")
-    if own in ("arcs", "cells"):
+    if own in ("arcs", "route", "cells"):
         return str(own)
     return "cells" if "sitcost.seed" in meta else "arcs"
 
@@ -52,11 +54,13 @@ def _model(world: World) -> ArcModel:
 
 
 def bag_events(
-    bag: Path, root: Path, steps: pl.DataFrame, world: World, tz: str
+    bag: Path, root: Path, steps: pl.DataFrame, world: World, tz: str, method: str = "arcs"
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """Events and health of one bag (re-read from ``bag`` with the dataset's config)."""
+    """Events and health of one bag (re-read from ``bag`` with the dataset's config);
+    ``method`` arcs, or route (the route server's feedback as evidence too)."""
     contents = read_bag(bag, load_config(root), label=str(bag))
-    return recover_bag(contents, steps, world, tz, _model(world))
+    fb = read_feedback(bag) if has_feedback(contents.topics) else None
+    return recover_bag(contents, steps, world, tz, _model(world), fb, method == "route")
 
 
 def cells_health(
