@@ -24,7 +24,7 @@ from pipeline.model.costs import leaf_schema
 
 PARTITIONED = compact.TABLES
 LAYERS = ("compacted", "staging")
-STAGING = ("stg_traversals",)  # views over the tables, one sql/<name>.sql each
+STAGING = ("stg_traversals", "trace_health")  # views over the tables, one sql/<name>.sql each
 
 _FILES_SQL = "select * from read_parquet($files)"
 # hive_types pins the partition column to text: DuckDB would otherwise cast trace=0042 to 42.

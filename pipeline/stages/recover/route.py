@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -50,7 +51,8 @@ def read_feedback(bag: Path) -> RouteFeedback | None:
         with AnyReader([bag]) as r:
             cons = [c for c in r.connections if c.msgtype == FEEDBACK_TYPE]
             for con, t, raw in r.messages(connections=cons):
-                fb = r.deserialize(raw, con.msgtype).feedback
+                msg: Any = r.deserialize(raw, con.msgtype)
+                fb = msg.feedback
                 rows.append(
                     (int(t), int(fb.current_edge_id), int(fb.last_node_id), int(fb.next_node_id))
                 )

@@ -151,7 +151,7 @@ def odometry_distance(
         inc = np.abs(vx[1:]) * dt
     else:
         inc = np.hypot(np.diff(x), np.diff(y))
-    return np.r_[0.0, np.cumsum(np.where(inc > DEADBAND_M, inc, 0.0))]
+    return np.asarray(np.r_[0.0, np.cumsum(np.where(inc > DEADBAND_M, inc, 0.0))])
 
 
 def local_means(
