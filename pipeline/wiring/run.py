@@ -71,7 +71,7 @@ class Settings:
         """The stage's code fingerprint, settings and the schemas of what it writes."""
         own = {
             "ingest": (f"{self.max_inflate}", ("steps", "beliefs", "truth", "traces")),
-            "viterbi": (f"{self.threshold!r}", ("viterbi",)),
+            "viterbi": (f"{self.threshold!r}/{self.bag_recovery}", ("viterbi",)),
             "traversals": (
                 f"{self.blame.value}/{self.partial_tail}/{self.bag_recovery}",
                 ("events", "health"),
@@ -91,7 +91,11 @@ def stage_code(stage: str) -> str:
             [*sorted((paths.SCHEMAS / "mcap").glob("*.json")), DEFAULT_CONFIG],
             (),
         ),
-        "viterbi": (("stages/viterbi", "formats/catalog"), [], (viterbi_stage,)),
+        "viterbi": (
+            ("stages/viterbi", "stages/recover/stage", "formats/catalog"),
+            [],
+            (viterbi_stage,),
+        ),
         "traversals": (
             ("stages/traversals", "stages/viterbi", "stages/recover/stage", "formats/catalog"),
             [],
@@ -171,13 +175,19 @@ def world_print(dp: DataPaths, trace: str) -> str | None:
 
 def viterbi_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Manifest:
     """Most likely paths of one ingested trace -> its viterbi partition."""
-    from pipeline.stages.viterbi import viterbi_paths  # numba: imported only where it is needed
+    from pipeline.stages.recover import recovery_method
+    from pipeline.stages.viterbi import RUNS_SCHEMA, viterbi_paths  # numba: only where needed
 
     row = trace_row(dp, trace)
     if row["kind"] != "robot":
         m = Manifest(
             "viterbi", trace, "skipped", f"{row['kind']} traces carry no belief model", key=key
         )
+        write_manifest(dp, m)
+        return m
+    if recovery_method(row, settings.bag_recovery) != "cells":  # a bag on its own arc model
+        tables.write_partition("viterbi", dp.viterbi, trace, pl.DataFrame(schema=RUNS_SCHEMA))
+        m = Manifest("viterbi", trace, "ok", "recovered on its arc model", {"runs": 0}, key=key)
         write_manifest(dp, m)
         return m
     try:
