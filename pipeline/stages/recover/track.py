@@ -23,6 +23,7 @@ from pipeline.model.arcs import ArcModel
 DEADBAND_M = 0.0005  # odometry increments below this (m per sample) are no motion
 SNAP_M = 0.15  # a standstill this close (odometry distance) to a crossing is at the node
 STILL_S = 0.2  # shortest standstill taken as one
+STILL_M = 0.02  # an update this close (odometry) to the one before or after stood still
 LOCAL_M = 1.0  # particles this close to the decoded position make its local mean
 FIT_MIN_M = 2.0  # an arc stretch this long (odometry) fits its scale too
 SCALE = (0.95, 1.05)  # the odometry scale a fit may take
@@ -56,11 +57,6 @@ class Drive:
     exit_ns: int  # reached the end node
     entry_step: int  # first update on the arc (or the nearest one)
     exit_step: int  # last update on the arc (>= entry_step)
-    odom_m: float  # odometry distance driven on it
-    start_el: int  # walk element of its start node
-    end_el: int  # walk element of its end node
-    o_start: float  # odometry distance at its start node, m
-    o_end: float  # and at its end node
 
 
 def _route(
@@ -207,7 +203,9 @@ def crossings(
         if e.kind != "node":
             continue
         still = [
-            k for k in e.steps if delta[k] < 0.02 or (k + 1 < delta.size and delta[k + 1] < 0.02)
+            k
+            for k in e.steps
+            if delta[k] < STILL_M or (k + 1 < delta.size and delta[k + 1] < STILL_M)
         ]
         if still:
             out[i] = float(np.median(o_step[still]))
@@ -290,7 +288,6 @@ def drives(
         k1 = int(np.searchsorted(t_step, exit_, side="right")) - 1
         k0 = min(k0, t_step.size - 1)
         k1 = max(k1, k0)
-        on = (node_o[i - 1], node_o[i + 1])
-        out.append(Drive(e.id, entry, exit_, k0, k1, on[1] - on[0], i - 1, i + 1, *on))
+        out.append(Drive(e.id, entry, exit_, k0, k1))
         prev_exit = exit_
     return out
