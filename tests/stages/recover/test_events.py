@@ -37,4 +37,4 @@ def test_weights_are_time_over_nominal_time(warehouse: DataPaths) -> None:
         for p in sorted(warehouse.events.glob("trace=*"))
     )
     assert (ev["kind"] == "traversal").all() and (ev["support"] == 1).all()
-    assert ev["weight"].min() > 0.5  # nothing faster than twice the nominal 0.5 m/s
+    assert (ev["weight"] > 0.5).all()  # nothing faster than twice the nominal 0.5 m/s
