@@ -82,7 +82,7 @@ def test_same_inputs_give_identical_outputs(small_raw: Path, tmp_path: Path) -> 
     process_traces(a, sorted(a.raw.glob("*.mcap")), Settings(), jobs=1, progress=False)
     process_traces(b, sorted(b.raw.glob("*.mcap")), Settings(), jobs=2, progress=False)
     out_a, out_b = _outputs(a), _outputs(b)
-    assert out_a.keys() == out_b.keys() and len(out_a) == 3 * 6
+    assert out_a.keys() == out_b.keys() and len(out_a) == 3 * 7
     assert out_a == out_b
 
 

@@ -95,8 +95,8 @@ def trace_health(
             "top_speed_m_s": [top_speed_m_s],
             "n_too_fast": [fast],
             "moving_s": [moving],
-            "explained_share": [share],
-            "route_agreement": [route_agreement],
+            "explained_share": pl.Series([_null_nan(share)], dtype=pl.Float64),
+            "route_agreement": pl.Series([_null_nan(route_agreement)], dtype=pl.Float64),
             "plausible": [not why],
             "warning": ["; ".join(why)],
         }
@@ -104,6 +104,11 @@ def trace_health(
     out = pl.from_arrow(tables.conform("health", df))
     assert isinstance(out, pl.DataFrame)
     return out
+
+
+def _null_nan(x: float) -> float | None:
+    """NaN (no figure) as a null: a table of NaNs never equals itself."""
+    return None if np.isnan(x) else x
 
 
 def moving_intervals(t_ns: np.ndarray, moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
