@@ -34,7 +34,8 @@ def _emit(
     hi: int,
     px: np.ndarray,
     py: np.ndarray,
-    pyaw: np.ndarray,
+    pc: np.ndarray,
+    ps: np.ndarray,
     lw: np.ndarray,
     sx: np.ndarray,
     sy: np.ndarray,
@@ -46,13 +47,13 @@ def _emit(
     gy: int,
     gptr: np.ndarray,
     gstate: np.ndarray,
-    mark: np.ndarray,
+    cmark: np.ndarray,
     tag: int,
     touched: np.ndarray,
     em: np.ndarray,
 ) -> int:
-    """Log likelihoods of the states near the particles lo..hi into em; returns how many
-    states it touched (listed in touched[:count])."""
+    """Log likelihoods of the states near the particles lo..hi (cos, sin of their yaw in pc,
+    ps) into em; returns how many states it touched (listed in touched[:count])."""
     count = 0
     reach = int(NEAR_M / g) + 1
     for j in range(lo, hi):
@@ -61,30 +62,29 @@ def _emit(
         for ix in range(max(cx - reach, 0), min(cx + reach + 1, gx)):
             for iy in range(max(cy - reach, 0), min(cy + reach + 1, gy)):
                 c = ix * gy + iy
-                for q in range(gptr[c], gptr[c + 1]):
-                    s = gstate[q]
-                    if mark[s] != tag:
-                        mark[s] = tag
-                        touched[count] = s
+                if cmark[c] != tag:  # each grid cell's states once
+                    cmark[c] = tag
+                    for q in range(gptr[c], gptr[c + 1]):
+                        touched[count] = gstate[q]
                         count += 1
     inv = 1.0 / (2.0 * SIGMA_M * SIGMA_M)
-    terms = np.empty(hi - lo)
     for i in range(count):
         s = touched[i]
-        best = -1e300
+        node = np.isnan(sh[s])
+        ch = 0.0 if node else np.cos(sh[s])
+        shh = 0.0 if node else np.sin(sh[s])
+        tot = 0.0
         for j in range(lo, hi):
             dx = sx[s] - px[j]
             dy = sy[s] - py[j]
-            v = lw[j] - (dx * dx + dy * dy) * inv
-            if not np.isnan(sh[s]):
-                v += KAPPA * (np.cos(sh[s] - pyaw[j]) - 1.0)
-            terms[j - lo] = v
-            if v > best:
-                best = v
-        tot = 0.0
-        for j in range(hi - lo):
-            tot += np.exp(terms[j] - best)
-        em[s] = max(best + np.log(tot), LOG_FLOOR)
+            v = (dx * dx + dy * dy) * inv
+            if v > 40.0:  # a particle this far adds nothing a float can hold
+                continue
+            v = lw[j] - v
+            if not node:
+                v += KAPPA * (ch * pc[j] + shh * ps[j] - 1.0)
+            tot += np.exp(v)
+        em[s] = max(np.log(tot), LOG_FLOOR) if tot > 0.0 else LOG_FLOOR
     return count
 
 
@@ -123,15 +123,16 @@ def _viterbi(
     arc_ok = np.zeros(length.size, dtype=np.bool_)
     node_ok = np.zeros(out_ptr.size - 1, dtype=np.bool_)
     n = sx.size
-    mark = np.full(n, -1, dtype=np.int64)
+    cmark = np.full(gx * gy, -1, dtype=np.int64)
+    pc, ps = np.cos(pyaw), np.sin(pyaw)
     touched = np.empty(n, dtype=np.int64)
     em = np.full(n, LOG_FLOOR)
     score = np.full(n, LOG_FLOOR)
     new = np.empty(n)
     bp = np.full((n_steps, n), -1, dtype=np.int32)
     cnt = _emit(
-        offsets[0], offsets[1], px, py, pyaw, lw, sx, sy, sh,
-        x0, y0, g, gx, gy, gptr, gstate, mark, 0, touched, em,
+        offsets[0], offsets[1], px, py, pc, ps, lw, sx, sy, sh,
+        x0, y0, g, gx, gy, gptr, gstate, cmark, 0, touched, em,
     )  # fmt: skip
     for i in range(cnt):
         score[touched[i]] = em[touched[i]]
@@ -198,8 +199,8 @@ def _viterbi(
                             st_d[sp], st_s[sp], st_a[sp] = out_arc[q], 0.0, dist
                             sp += 1
         cnt = _emit(
-            offsets[k], offsets[k + 1], px, py, pyaw, lw, sx, sy, sh,
-            x0, y0, g, gx, gy, gptr, gstate, mark, k, touched, em,
+            offsets[k], offsets[k + 1], px, py, pc, ps, lw, sx, sy, sh,
+            x0, y0, g, gx, gy, gptr, gstate, cmark, k, touched, em,
         )  # fmt: skip
         for s in range(n):
             score[s] = new[s] + em[s] if new[s] > -1e299 else -1e300

@@ -43,19 +43,22 @@ def explained(
         return 0.0, float("nan")
     if entry_ns.size == 0:
         return moving, 0.0
+    # the events' union as disjoint intervals, and the time it covers up to each instant
     order = np.argsort(entry_ns, kind="stable")
-    lo, hi = entry_ns[order], np.maximum.accumulate(exit_ns[order])
-    inside = 0.0
-    # each moving interval's time covered by the union of the events
-    for a, b in zip(move_lo.tolist(), move_hi.tolist(), strict=True):
-        i = int(np.searchsorted(lo, b, side="left"))
-        if i == 0:
-            continue
-        # the union: events are sorted; overlapping ones are clipped by the running maximum
-        starts = np.maximum(lo[:i], np.r_[a, hi[: i - 1]])
-        s = np.clip(np.minimum(hi[:i], b) - np.maximum(starts, a), 0, None)
-        inside += float(s.sum())
-    return moving, min(1.0, inside / 1e9 / moving)
+    lo, hi = entry_ns[order].astype(np.int64), exit_ns[order].astype(np.int64)
+    reach = np.maximum.accumulate(hi)
+    new = np.r_[True, lo[1:] > reach[:-1]]
+    ulo, uhi = lo[new], np.maximum.reduceat(hi, np.flatnonzero(new))
+    before = np.r_[0, np.cumsum(uhi - ulo)[:-1]]
+
+    def covered(t: np.ndarray) -> np.ndarray:
+        i = np.searchsorted(ulo, t, side="right") - 1
+        j = np.maximum(i, 0)
+        got = before[j] + np.clip(t - ulo[j], 0, uhi[j] - ulo[j])
+        return np.where(i >= 0, got, 0)
+
+    inside = float(np.sum(covered(move_hi) - covered(move_lo))) / 1e9
+    return moving, min(1.0, inside / moving)
 
 
 def trace_health(

@@ -9,6 +9,7 @@ native traces do (``cells``: Viterbi paths over the cells, stages/traversals.py)
 
 from __future__ import annotations
 
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,7 @@ import numpy as np
 import orjson
 import polars as pl
 
-from pipeline.formats.rosbag import load_config, read_bag
+from pipeline.formats.rosbag import BagConfig, load_config, read_bag
 from pipeline.model.arcs import ArcModel, arc_model
 from pipeline.model.world import World
 from pipeline.stages.recover.events import recover_bag
@@ -46,6 +47,12 @@ def recovery_method(row: dict[str, Any], setting: str = "auto") -> str:
     return "cells" if "sitcost.seed" in meta else "arcs"
 
 
+@cache
+def _config(root: Path) -> BagConfig:
+    """The dataset's bag config, read once per process (a stage's key holds its inputs)."""
+    return load_config(root)
+
+
 def _model(world: World) -> ArcModel:
     got = _MODELS.get(world.hash)
     if got is None:
@@ -58,7 +65,7 @@ def bag_events(
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
     """Events and health of one bag (re-read from ``bag`` with the dataset's config);
     ``method`` arcs, or route (the route server's feedback as evidence too)."""
-    contents = read_bag(bag, load_config(root), label=str(bag))
+    contents = read_bag(bag, _config(root), label=str(bag))
     fb = read_feedback(bag) if has_feedback(contents.topics) else None
     return recover_bag(contents, steps, world, tz, _model(world), fb, method == "route")
 
