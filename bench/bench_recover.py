@@ -29,7 +29,7 @@ from pipeline.formats.rosbag import BagContents, load_config, read_bag
 from pipeline.model.site import import_site
 from pipeline.stages.bag import ingest_bag
 from pipeline.stages.recover import recover_bag
-from pipeline.stages.recover.stage import _model
+from pipeline.stages.recover.stage import arc_model_of
 from pipeline.stages.traversals import CellRoutes, runs_events
 from pipeline.stages.viterbi import runs_to_all_states, viterbi_paths
 from pipeline.wiring.run import raw_files
@@ -59,7 +59,7 @@ def ours(dp: DataPaths, bags: list[Path], contents: list[BagContents]) -> int:
     for b, c in zip(bags, contents, strict=True):
         world = trace_model(dp, b.name).world
         steps = tables.read_partition("steps", dp.steps, b.name)
-        ev, _ = recover_bag(c, steps, world, world.timezone, _model(world))
+        ev, _ = recover_bag(c, steps, world, world.timezone, arc_model_of(world))
         n += ev.height
     return n
 

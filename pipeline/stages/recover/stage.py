@@ -53,7 +53,8 @@ def _config(root: Path) -> BagConfig:
     return load_config(root)
 
 
-def _model(world: World) -> ArcModel:
+def arc_model_of(world: World) -> ArcModel:
+    """The arc model of a world, built once per process."""
     got = _MODELS.get(world.hash)
     if got is None:
         got = _MODELS[world.hash] = arc_model(world)
@@ -67,7 +68,7 @@ def bag_events(
     ``method`` arcs, or route (the route server's feedback as evidence too)."""
     contents = read_bag(bag, _config(root), label=str(bag))
     fb = read_feedback(bag) if has_feedback(contents.topics) else None
-    return recover_bag(contents, steps, world, tz, _model(world), fb, method == "route")
+    return recover_bag(contents, steps, world, tz, arc_model_of(world), fb, method == "route")
 
 
 def cells_health(
