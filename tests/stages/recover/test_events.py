@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import polars as pl
 
 from pipeline.core import tables
 from pipeline.core.paths import DataPaths
+from pipeline.formats.catalog import trace_model
+from pipeline.formats.rosbag import load_config, read_bag
+from pipeline.stages.recover import recover_bag
 from tests.independent.score import load_recovered, load_truth, score
+from tests.stages.recover.conftest import bag_of
 
 
 def test_the_events_match_the_writers_truth(warehouse: DataPaths) -> None:
@@ -38,3 +44,15 @@ def test_weights_are_time_over_nominal_time(warehouse: DataPaths) -> None:
     )
     assert (ev["kind"] == "traversal").all() and (ev["support"] == 1).all()
     assert (ev["weight"] > 0.5).all()  # nothing faster than twice the nominal 0.5 m/s
+
+
+def test_a_bag_with_only_amcl_pose_gives_the_same_traversals(warehouse: DataPaths) -> None:
+    trace = "run-0002"
+    c = read_bag(bag_of(warehouse, trace), load_config(warehouse.root))
+    world = trace_model(warehouse, trace).world
+    steps = tables.read_partition("steps", warehouse.steps, trace)
+    assert c.amcl is not None and len(c.amcl) == steps.height  # AMCL publishes both together
+    ev, h = recover_bag(dataclasses.replace(c, clouds=None), steps, world, world.timezone)
+    cloud = tables.read_partition("events", warehouse.events, trace)
+    assert ev["arc"].to_list() == cloud["arc"].to_list()
+    assert h["plausible"][0]
