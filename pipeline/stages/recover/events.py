@@ -111,14 +111,13 @@ def recover_bag(
         for i, d in enumerate(drives)
     ]
     events = _events(charged, steps, world, tz)
-    lengths = {a.id: a.length for a in world.arcs.values()}
     dt = np.diff(t_od) / 1e9
     v = np.r_[0.0, np.diff(o_od) / np.where(dt > 0, dt, np.inf)]
     lo, hi = moving_intervals(t_od, v > MOVING_M_S)
     health = trace_health(
         "arcs+route" if mask is not None else "arcs",
         events,
-        lengths,
+        world.arcs,
         top_speed(contents, float(np.max(speed)) / 100.0),
         lo,
         hi,

@@ -3,10 +3,13 @@ of the moving time that the recovered traversals explain (schema ``health``)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import polars as pl
 
 from pipeline.core import tables
+from pipeline.model.world import Arc
 
 TOO_FAST = 2.0  # a traversal faster than this many times the top speed is impossible
 EXPLAINED_MIN = 0.8  # a plausible trace's events explain at least this share of moving time
@@ -64,22 +67,37 @@ def explained(
 def trace_health(
     method: str,
     events: pl.DataFrame,
-    lengths: dict[int, float],
+    arcs: Mapping[int, Arc],
     top_speed_m_s: float,
     move_lo: np.ndarray,
     move_hi: np.ndarray,
     route_agreement: float = float("nan"),
 ) -> pl.DataFrame:
-    """The health row of one trace from its events (schema ``events``), the arcs' lengths (m),
-    the top speed, the intervals when the robot moved (ns) and the route server's agreement."""
+    """The health row of one trace from its events (schema ``events``), the world's arcs, the
+    top speed, the intervals when the robot moved (ns) and the route server's agreement. The
+    moving time explained is inside a traversal or in a node passage between two traversals of
+    arcs that meet there (the paper's events leave a node's cell to neither)."""
     tr = events.filter(pl.col("kind") == "traversal")
     lo = tr["entry_ns"].to_numpy().astype(np.int64)
     hi = tr["exit_ns"].to_numpy().astype(np.int64)
     ov, n_ov = overlap(lo, hi)
     dur = np.maximum((hi - lo) / 1e9, 1e-9)
-    length = np.array([lengths[int(a)] for a in tr["arc"].to_list()], dtype=np.float64)
+    ids = tr["arc"].to_list()
+    length = np.array([arcs[int(a)].length for a in ids], dtype=np.float64)
     fast = int(np.sum(length / dur > TOO_FAST * top_speed_m_s))
-    moving, share = explained(move_lo, move_hi, lo, hi)
+    order = np.argsort(lo, kind="stable")
+    gap_lo, gap_hi = [], []
+    for i, j in zip(order[:-1].tolist(), order[1:].tolist(), strict=True):
+        a, b = arcs[int(ids[i])], arcs[int(ids[j])]
+        if hi[i] < lo[j] and {a.u, a.v} & {b.u, b.v}:
+            gap_lo.append(hi[i])
+            gap_hi.append(lo[j])
+    moving, share = explained(
+        move_lo,
+        move_hi,
+        np.r_[lo, np.array(gap_lo, np.int64)],
+        np.r_[hi, np.array(gap_hi, np.int64)],
+    )
     why = []
     if ov > 0:
         why.append(f"{ov:.1f} s of overlapping traversals ({n_ov} events)")

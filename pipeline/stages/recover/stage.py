@@ -79,5 +79,4 @@ def cells_health(
     moving = steps["measured_speed_cm_s"].to_numpy() > MOVING_CM_S
     lo, hi = moving_intervals(t, moving)
     top = float(steps["commanded_speed_cm_s"].max() or 0.0) / 100.0  # type: ignore[arg-type]
-    lengths = {a.id: a.length for a in world.arcs.values()}
-    return trace_health(method, events, lengths, top, lo, hi)
+    return trace_health(method, events, world.arcs, top, lo, hi)

@@ -8,6 +8,7 @@ import polars as pl
 from pipeline.core import tables
 from pipeline.core.paths import DataPaths
 from pipeline.formats.db import connect
+from pipeline.model.world import Arc
 from pipeline.stages.recover.health import explained, overlap, trace_health
 
 S = 1_000_000_000
@@ -35,7 +36,8 @@ def test_an_implausible_trace_says_why() -> None:
             "exit_ns": [10 * S, int(5.5 * S)],
         }
     )
-    h = trace_health("arcs", ev, {1: 5.0, 2: 4.0}, 0.5, np.array([0]), np.array([40 * S]))
+    arcs = {1: Arc(1, "a", "b", "corridor", "c", 5.0), 2: Arc(2, "b", "c", "corridor", "c", 4.0)}
+    h = trace_health("arcs", ev, arcs, 0.5, np.array([0]), np.array([40 * S]))
     row = h.row(0, named=True)
     assert not row["plausible"]
     assert row["overlap_s"] == 0.5 and row["n_too_fast"] == 1
@@ -59,3 +61,21 @@ def test_every_bag_has_a_plausible_health_row(warehouse: DataPaths) -> None:
     assert (got["explained_share"] > 0.9).all()
     one = tables.read_partition("health", warehouse.health, traces[0])
     assert one.height == 1
+
+
+def test_a_node_passage_between_two_arcs_that_meet_is_explained() -> None:
+    arcs = {
+        1: Arc(1, "a", "b", "corridor", "c", 5.0),
+        2: Arc(2, "b", "c", "corridor", "c", 5.0),
+        3: Arc(3, "d", "e", "corridor", "c", 5.0),
+    }
+    ev = pl.DataFrame(
+        {
+            "kind": ["traversal"] * 3,
+            "arc": [1, 2, 3],
+            "entry_ns": [0, 12 * S, 30 * S],
+            "exit_ns": [10 * S, 22 * S, 40 * S],
+        }
+    )
+    h = trace_health("cells", ev, arcs, 0.5, np.array([0]), np.array([40 * S])).row(0, named=True)
+    assert h["explained_share"] == 32 / 40  # [10, 12] at node b, not [22, 30]: 2 and 3 never meet
