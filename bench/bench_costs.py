@@ -4,8 +4,8 @@ Run: .venv/bin/python bench/bench_costs.py [--situations 2000] [--baseline 200] 
 
 Synthetic events for ~100 arcs of the exposition world (corridor 3 slow at night on the paper's
 schedule, corridor 8 always slow, random obstacles, noise; 25-2,000 events per arc, plus 17 arcs
-with too few events) are written as Hive partitions and trained with ``train_all``. Then, in the
-same run, for random situations:
+with too few events) are written as Hive partitions and trained with ``train_stage``
+(pipeline.wiring.shells). Then, in the same run, for random situations:
 (1) the weights of all arcs from the lookup (target: median < 1 ms) against calling every arc's
     scikit-learn tree (``predict`` on the encoded situation, category codes precomputed);
 (2) one planning query (A*, lookup included) on the exposition map from C1 to the tour stops,
@@ -31,8 +31,10 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
 from pipeline.model.costs import CATEGORICAL, FEATURES, NUMERIC, CostLookup, Situation
 from pipeline.model.planner import ArcWeights, Planner
+from pipeline.model.settings import TrainingSettings
 from pipeline.model.world import World, load_world
 from pipeline.stages import train
+from pipeline.wiring.shells import train_stage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine
@@ -196,10 +198,10 @@ def main() -> None:
         df = events(world, args.seed)
         write_events(dp, df)
         t0 = time.perf_counter()
-        result = train.train_all(dp, min_events=25, seed=args.seed)
+        result = train_stage(dp, TrainingSettings(min_events=25, seed=args.seed))
         fit_s = time.perf_counter() - t0
         print(
-            f"train_all: {df.height} events, {result.arcs_with_trees} trees, "
+            f"train_stage: {df.height} events, {result.arcs_with_trees} trees, "
             f"{len(result.arcs_left_out)} arcs left out, {result.mean_nodes:.2f} nodes "
             f"({result.mean_leaves:.2f} leaves) per tree, events per arc "
             f"{result.events_min}/{result.events_mean:.0f}/{result.events_max} "
