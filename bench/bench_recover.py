@@ -27,7 +27,7 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats.catalog import trace_model
 from pipeline.formats.rosbag import BagContents, load_config, read_bag
 from pipeline.model.site import import_site
-from pipeline.stages.bag import ingest_bag
+from pipeline.stages.ingest.bag import ingest_bag
 from pipeline.stages.recover import recover_bag
 from pipeline.stages.recover.stage import arc_model_of
 from pipeline.stages.traversals import CellRoutes, runs_events

@@ -1,4 +1,4 @@
-"""Stage 1 for ROS 2 bags: one Nav2 bag -> the same steps, beliefs, truth and traces partitions
+"""Ingest of ROS 2 bags: one Nav2 bag -> the same steps, beliefs, truth and traces partitions
 that native traces give, so that every later stage runs unchanged.
 
 - Steps are AMCL's updates (particle clouds, else ``/amcl_pose``), at their header stamps (UTC).
@@ -22,12 +22,14 @@ jump; anything that cannot be read is rejected with a one-line reason.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import orjson
 import polars as pl
 import pyarrow as pa
 
-from pipeline.core import tables
+from pipeline.core import paths
 from pipeline.core.atomic import write_atomic
 from pipeline.core.errors import SchemaError, SitcostError, TraceError
 from pipeline.core.manifest import Manifest
@@ -35,23 +37,32 @@ from pipeline.core.paths import DataPaths
 from pipeline.formats.rosbag import MIN_UTC_NS, BagConfig, BagContents, load_config, read_bag
 from pipeline.model import clock
 from pipeline.model.pomdp import FORWARD, LEFT, RIGHT, STOP, Model, compile_world
-from pipeline.model.poses import geometry, nearest_heading, state_pose, states_of, wrap
+from pipeline.model.poses import nearest_heading, state_pose
 from pipeline.model.world import Noise, World, load_world
+from pipeline.stages.ingest.bag_beliefs import cloud_beliefs, gaussian_beliefs
+from pipeline.stages.ingest.common import (
+    WORLD_HASH,
+    WORLD_NAME,
+    Landing,
+    clear,
+    display_path,
+    internal_fault,
+    land,
+    reject,
+    trace_id,
+)
 
-STAGE = "ingest"
-BELIEF_FLOOR = 1e-4  # the logging contract of native traces (simulate.sparse_belief)
 MOVING_M_S = 0.05  # commanded speeds above this count as moving
 MIN_MOVE_M = 0.1  # soft actions: a step that translates less is not a forward move
 
 
-def bag_world(contents: BagContents, cfg: BagConfig) -> World:
-    """The bag's world: the dataset's mapping names it, else the bag's custom data."""
-    ref = cfg.world or contents.custom.get("sitcost.world")
+def bag_world(contents: BagContents, cfg: BagConfig, stored: Path | None = None) -> World:
+    """The bag's world: the dataset's config names it (a name or a path), else the bag's custom
+    data, by name (datasets/worlds/) or by hash (a world stored under ``stored``), never a path.
+    """
+    ref: str | Path | None = cfg.world
     if not ref:
-        raise TraceError(
-            contents.label,
-            f"no world for this bag: name the site's world in {cfg.origin} (world: <name>)",
-        )
+        ref = _logged_world(contents, cfg, stored)
     try:
         world = load_world(ref)
     except SitcostError as exc:
@@ -65,10 +76,36 @@ def bag_world(contents: BagContents, cfg: BagConfig) -> World:
     return world
 
 
+def _logged_world(contents: BagContents, cfg: BagConfig, stored: Path | None) -> str | Path:
+    """The world a bag's custom data names: a world name, or the hash of a stored world."""
+    ref = contents.custom.get("sitcost.world", "")
+    if not ref:
+        raise TraceError(
+            contents.label,
+            f"no world for this bag: name the site's world in {cfg.origin} (world: <name>)",
+        )
+    if not WORLD_NAME.fullmatch(ref):
+        raise TraceError(
+            contents.label,
+            f"custom_data sitcost.world {ref[:60]!r} is not a world name (a log names its world, "
+            f"never a path to open): name the site's world in {cfg.origin}",
+        )
+    if (paths.WORLDS / f"{ref}.yaml").is_file() or stored is None:
+        return ref
+    by_hash = stored / f"{ref}.yaml"
+    return by_hash if WORLD_HASH.fullmatch(ref) and by_hash.is_file() else ref
+
+
+def _seconds(ns: int) -> str:
+    """A time difference for a reason: in s to the ms, in ns where that would read 0.000 s."""
+    return f"{ns / 1e9:.3f} s" if abs(ns) >= 1_000_000 else f"{ns} ns"
+
+
 def step_times(contents: BagContents, cfg: BagConfig) -> tuple[np.ndarray, str | None]:
     """AMCL's update stamps (n,) int64 up to any clock jump, and why they stop early (or None)."""
     src = contents.clouds if contents.clouds is not None else contents.amcl
-    assert src is not None
+    if src is None:
+        raise TraceError(contents.label, "no AMCL update")
     what = cfg.topics["particle_cloud" if contents.clouds is not None else "amcl_pose"]
     t = src.stamp
     if t.size and t[0] < MIN_UTC_NS:
@@ -80,97 +117,21 @@ def step_times(contents: BagContents, cfg: BagConfig) -> tuple[np.ndarray, str |
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
         end = int(back[0]) + 1
-        why = f"clock jump: {what} stamp goes back by {(t[end - 1] - t[end]) / 1e9:.3f} s"
+        why = f"clock jump: {what} stamp goes back by {_seconds(int(t[end - 1] - t[end]))}"
     od = contents.odom
     if od is not None and od.stamp.size > 1:
         d = np.diff(od.stamp)
-        bad = np.flatnonzero((d <= 0) | (d > cfg.max_gap_s * 1e9))
+        bad = np.flatnonzero(d > cfg.max_gap_s * 1e9)  # sorted, each stamp once: no step back
         if bad.size:
             at = int(od.stamp[bad[0]])
             cut = int(np.searchsorted(t, at, side="right"))
             if cut < end:
-                gap = d[bad[0]] / 1e9
                 end = cut
                 why = (
-                    f"clock jump: odometry stamps {'go back' if gap <= 0 else 'skip'} "
-                    f"{abs(gap):.3f} s"
+                    f"clock jump: odometry stamps skip {_seconds(int(d[bad[0]]))} "
+                    f"(more than max_gap_s = {cfg.max_gap_s:g} s)"
                 )
     return t[:end], why
-
-
-def _sparse(step: np.ndarray, state: np.ndarray, w: np.ndarray, n: int, S: int) -> pl.DataFrame:
-    """Per-step state weights -> the logged sparse belief (native contract), sorted."""
-    key = step.astype(np.int64) * S + state
-    uniq, inv = np.unique(key, return_inverse=True)
-    wsum = np.bincount(inv, weights=w)
-    st, ss = uniq // S, uniq % S
-    tot = np.bincount(st, weights=wsum, minlength=n)
-    p = wsum / tot[st]
-    starts = np.flatnonzero(np.r_[True, np.diff(st) > 0])
-    top = np.maximum.reduceat(p, starts)
-    group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, st.size]))
-    keep = p >= np.minimum(BELIEF_FLOOR, top[group])
-    st, ss, p = st[keep], ss[keep], p[keep]
-    p = p / np.bincount(st, weights=p, minlength=n)[st]
-    return pl.DataFrame(
-        {
-            "step": st.astype(np.int32),
-            "state": ss.astype(np.int32),
-            "prob": np.round(p, 6).astype(np.float32),
-        }
-    )
-
-
-def cloud_beliefs(model: Model, contents: BagContents, n: int) -> pl.DataFrame:
-    """Particle weights binned into states, per step (the first n clouds)."""
-    c = contents.clouds
-    assert c is not None
-    m = int(c.offsets[n])
-    counts = np.diff(c.offsets[: n + 1])
-    if (counts == 0).any():
-        k = int(np.flatnonzero(counts == 0)[0])
-        raise TraceError(contents.label, f"particle cloud {k} has no particles")
-    w = c.weight[:m]
-    if not np.all(np.isfinite(w)) or (w < 0).any():
-        raise TraceError(contents.label, "particle weights must be finite and >= 0")
-    step = np.repeat(np.arange(n), counts)
-    tot = np.bincount(step, weights=w, minlength=n)
-    w = np.where(tot[step] > 0, w, 1.0)  # an all-zero cloud counts its particles evenly
-    states = states_of(model, c.x[:m], c.y[:m], c.yaw[:m])
-    return _sparse(step, states, w, n, model.n_states)
-
-
-def gaussian_beliefs(model: Model, contents: BagContents, n: int) -> pl.DataFrame:
-    """A Gaussian over states from each amcl_pose's mean and covariance (x, y, yaw)."""
-    a = contents.amcl
-    assert a is not None
-    g = geometry(model)
-    steps, states, ws = [], [], []
-    for k in range(n):
-        mx, my, myaw = a.cols["x"][k], a.cols["y"][k], a.cols["yaw"][k]
-        cov = a.cols["cov"][k]
-        sxy = np.array([[cov[0], cov[1]], [cov[6], cov[7]]]) + np.eye(2) * 0.01
-        syaw = max(float(cov[35]), 1e-3)
-        r = 3.0 * float(np.sqrt(np.linalg.eigvalsh(sxy).max())) + 0.75
-        cells = np.array(g.tree.query_ball_point([mx, my], r), dtype=np.int64)
-        if cells.size == 0:
-            _, c0 = g.tree.query([mx, my])
-            cells = np.array([int(c0)])
-        d = g.cell_xy[cells] - np.array([mx, my])
-        md = np.einsum("ij,jk,ik->i", d, np.linalg.inv(sxy), d)
-        nh = np.diff(model.cell_state_ptr)[cells]
-        cell_of = np.repeat(np.arange(cells.size), nh)
-        st = model.cell_state_ptr[cells][cell_of] + (
-            np.arange(int(nh.sum())) - np.repeat(np.cumsum(nh) - nh, nh)
-        )
-        _, _, hyaw = state_pose(model, st)
-        logp = -0.5 * md[cell_of] - 0.5 * wrap(hyaw - myaw) ** 2 / syaw
-        steps.append(np.full(st.size, k))
-        states.append(st)
-        ws.append(np.exp(logp - logp.max()))
-    return _sparse(
-        np.concatenate(steps), np.concatenate(states), np.concatenate(ws), n, model.n_states
-    )
 
 
 def _at(stamp: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -411,40 +372,53 @@ def bag_tables(
     return steps, beliefs, truth, info, cut
 
 
-def ingest_bag(path: object, dp: DataPaths) -> Manifest:
+def ingest_bag(path: Path, dp: DataPaths) -> Manifest:
     """Ingest one bag (rosbag2 folder or bare ROS 2 MCAP) into the dataset at dp; never raises
     for bad input (the reason goes to the rejects table)."""
-    from pathlib import Path
-
-    from pipeline.stages.ingest import (
-        _clear,
-        _one_line,
-        display_path,
-        reject_row,
-        trace_id,
-        write_and_return,
-    )
-
-    path = Path(str(path))
+    path = Path(path)
     trace = trace_id(path)
     shown = display_path(path, dp)
-    _clear(dp, trace)
+    clear(dp, trace)
+    contents: BagContents | None = None
     try:
         cfg = load_config(dp.root)
         contents = read_bag(path, cfg, label=shown)
-        world = bag_world(contents, cfg)
+        world = bag_world(contents, cfg, dp.worlds)
         steps, beliefs, truth, info, cut = bag_tables(contents, cfg, world)
-    except (TraceError, SchemaError) as exc:
-        tables.write_partition(
-            "rejects", dp.rejects, trace, reject_row(shown, STAGE, _one_line(exc), False)
-        )
-        return write_and_return(dp, Manifest(STAGE, trace, "rejected", _one_line(exc)))
-    partial = "; ".join(p for p in (contents.partial, cut) if p) or None
+    except TraceError as exc:
+        if contents is not None and contents.dropped:  # what the value checks dropped, too
+            exc = TraceError(exc.path, f"{exc.fault} ({'; '.join(contents.dropped)})")
+        return reject(dp, trace, shown, exc)
+    except SchemaError as exc:
+        return reject(dp, trace, shown, exc)
+    except OSError:
+        raise  # the machine's fault (disk, permissions), not the bag's
+    except Exception as exc:  # the backstop: a fault of ours never escapes as a traceback
+        return reject(dp, trace, shown, internal_fault(shown, "bag reader", exc))
+    partial = "; ".join(p for p in (contents.partial, cut, *contents.dropped) if p) or None
     model = info["model"]
     assert isinstance(model, Model)
     world_file = dp.worlds / f"{world.hash}.yaml"
     if not world_file.exists():
         write_atomic(world_file, world.source.encode())
+    row = traces_row(path, shown, contents, cfg, world, model, steps.height, truth, info, partial)
+    lost = f"{shown}: salvaged {steps.height} steps; {partial}" if partial else None
+    return land(dp, trace, shown, Landing(steps, beliefs, truth, row, lost, partial or ""))
+
+
+def traces_row(
+    path: Path,
+    shown: str,
+    contents: BagContents,
+    cfg: BagConfig,
+    world: World,
+    model: Model,
+    n: int,
+    truth: pl.DataFrame | None,
+    info: dict[str, object],
+    partial: str | None,
+) -> pl.DataFrame:
+    """The bag's row of the traces table (its meta: the bag's custom data and how it was read)."""
     noise = {
         "sensor_false": model.noise.sensor_false,
         "advance": list(model.noise.advance),
@@ -463,7 +437,7 @@ def ingest_bag(path: object, dp: DataPaths) -> Manifest:
         "evidence": cfg.evidence,
     }
     seed = contents.custom.get("sitcost.seed", "0")
-    row = pl.DataFrame(
+    return pl.DataFrame(
         {
             "file": [shown],
             "kind": ["robot"],
@@ -472,31 +446,11 @@ def ingest_bag(path: object, dp: DataPaths) -> Manifest:
             "model_hash": [model.hash],
             "seed": [int(seed) if seed.isdigit() else 0],
             "start_ns": [info["start_ns"]],
-            "n_steps": [steps.height],
+            "n_steps": [n],
             "partial": [partial is not None],
             "partial_reason": [partial or ""],
             "has_truth": [truth is not None],
             "noise": [orjson.dumps(noise, option=orjson.OPT_SORT_KEYS).decode()],
             "meta": [orjson.dumps(meta, option=orjson.OPT_SORT_KEYS).decode()],
         }
-    )
-    tables.write_partition("steps", dp.steps, trace, steps)
-    tables.write_partition("beliefs", dp.beliefs, trace, beliefs)
-    if truth is not None:
-        tables.write_partition("truth", dp.truth, trace, truth)
-    tables.write_partition("traces", dp.traces, trace, row)
-    status = "ok"
-    if partial:
-        status = "partial"
-        tables.write_partition(
-            "rejects",
-            dp.rejects,
-            trace,
-            reject_row(shown, STAGE, f"{shown}: salvaged {steps.height} steps; {partial}", True),
-        )
-    return write_and_return(
-        dp,
-        Manifest(
-            STAGE, trace, status, partial or "", {"steps": steps.height, "beliefs": beliefs.height}
-        ),
     )
