@@ -28,7 +28,7 @@ from pipeline.formats.catalog import trace_model
 from pipeline.formats.rosbag import BagContents, load_config, read_bag
 from pipeline.model.site import import_site
 from pipeline.stages.ingest.bag import ingest_bag
-from pipeline.stages.recover import recover_bag
+from pipeline.stages.recover.events import recover_bag
 from pipeline.stages.recover.stage import arc_model_of
 from pipeline.stages.traversals import CellRoutes, runs_events
 from pipeline.stages.viterbi import runs_to_all_states, viterbi_paths

@@ -101,12 +101,18 @@ def stage_code(stage: str) -> str:
             (),
         ),
         "viterbi": (
-            ("stages/viterbi", "stages/recover/stage", "formats/catalog"),
+            ("stages/viterbi", "stages/recover/method", "formats/catalog"),
             [],
             (viterbi_stage,),
         ),
         "traversals": (
-            ("stages/traversals", "stages/viterbi", "stages/recover/stage", "formats/catalog"),
+            (
+                "stages/traversals",
+                "stages/viterbi",
+                "stages/recover/method",
+                "stages/recover/stage",
+                "formats/catalog",
+            ),
             [],
             (traversals_stage, settled_events),
         ),
@@ -184,7 +190,7 @@ def _world_print(dp: DataPaths, trace: str) -> str | None:
 
 def viterbi_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Manifest:
     """Most likely paths of one ingested trace -> its viterbi partition."""
-    from pipeline.stages.recover import recovery_method
+    from pipeline.stages.recover.method import recovery_method
     from pipeline.stages.viterbi import RUNS_SCHEMA, viterbi_paths  # numba: only where needed
 
     row = trace_row(dp, trace)
@@ -229,7 +235,8 @@ def viterbi_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Ma
 
 def traversals_stage(dp: DataPaths, trace: str, settings: Settings, key: str) -> Manifest:
     """Arc-traversal events of one trace from its Viterbi paths -> its events partition."""
-    from pipeline.stages.recover import bag_events, cells_health, recovery_method
+    from pipeline.stages.recover.method import recovery_method
+    from pipeline.stages.recover.stage import bag_events, cells_health
     from pipeline.stages.viterbi import runs_to_all_states
 
     row = trace_row(dp, trace)

@@ -48,7 +48,7 @@ def changed_by(path: Path) -> set[str]:
     [
         ("stages/ingest/mcap_trace", {"ingest"}),
         ("stages/ingest/bag", {"ingest"}),
-        ("formats/rosbag/reader", {"ingest"}),
+        ("formats/rosbag/reader", {"ingest", "traversals"}),  # a bag's arc recovery reads it
         ("formats/rosbag/config", {"ingest", "viterbi", "traversals"}),  # stages.viterbi imports it
         ("stages/viterbi", {"viterbi", "traversals"}),
         ("stages/traversals", {"traversals"}),

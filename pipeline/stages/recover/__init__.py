@@ -1,7 +1,9 @@
-"""Recovery of a bag's traversals on its own arc-position model, and recovery health."""
+"""Recovery of a bag's traversals on its own arc-position model, and recovery health.
 
-from pipeline.stages.recover.events import recover_bag
-from pipeline.stages.recover.health import trace_health
-from pipeline.stages.recover.stage import bag_events, cells_health, recovery_method
+The package imports only ``method`` (which recovery a trace gets) so that a stage asking that
+does not import the bag reader; the recovery itself is in ``stage``, ``events`` and below.
+"""
 
-__all__ = ["bag_events", "cells_health", "recover_bag", "recovery_method", "trace_health"]
+from pipeline.stages.recover.method import METHODS, recovery_method
+
+__all__ = ["METHODS", "recovery_method"]

@@ -1,20 +1,11 @@
-"""Which recovery a trace gets, and the glue that runs the arc recovery on one bag.
-
-A ROS 2 bag is recovered on its own arc-position model (``arcs``) unless it says otherwise in
-its custom data (``sitcost.recovery: cells``), or was written by sitcost's simulator (it
-carries ``sitcost.seed``): that robot moves from cell centre to cell centre of the paper's
-1 m grid and its truth is in the paper's states, so its bags keep the paper's recovery, as
-native traces do (``cells``: Viterbi paths over the cells, stages/traversals.py).
-"""
+"""The glue that runs the arc recovery on one bag, and the health of a trace from its steps."""
 
 from __future__ import annotations
 
 from functools import cache
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import orjson
 import polars as pl
 
 from pipeline.formats.rosbag import BagConfig, load_config, read_bag
@@ -24,27 +15,9 @@ from pipeline.stages.recover.events import recover_bag
 from pipeline.stages.recover.health import moving_intervals, trace_health
 from pipeline.stages.recover.route import has_feedback, read_feedback
 
-METHODS = ("auto", "arcs", "route", "cells")
-BAG_FORMATS = ("rosbag2", "ros2-mcap")
 MOVING_CM_S = 5.0  # a step whose measured speed is above this is moving
 
 _MODELS: dict[str, ArcModel] = {}
-
-
-def recovery_method(row: dict[str, Any], setting: str = "auto") -> str:
-    """``arcs``, ``route`` or ``cells`` for a trace (its traces row), given the setting
-    (METHODS; ``route`` = arcs with the route server's feedback as evidence)."""
-    if setting not in METHODS:
-        raise ValueError(f"bag recovery {setting!r}: expected one of {METHODS}")
-    meta = orjson.loads(str(row["meta"])) if row.get("meta") else {}
-    if meta.get("format") not in BAG_FORMATS:
-        return "cells"
-    if setting != "auto":
-        return setting
-    own = meta.get("sitcost.recovery")
-    if own in ("arcs", "route", "cells"):
-        return str(own)
-    return "cells" if "sitcost.seed" in meta else "arcs"
 
 
 @cache

@@ -11,7 +11,7 @@ from pipeline.core import tables
 from pipeline.core.paths import DataPaths
 from pipeline.formats.catalog import trace_model
 from pipeline.formats.rosbag import load_config, read_bag
-from pipeline.stages.recover import recover_bag
+from pipeline.stages.recover.events import recover_bag
 from tests.independent.score import load_recovered, load_truth, score
 from tests.stages.recover.conftest import bag_of
 

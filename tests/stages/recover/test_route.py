@@ -10,8 +10,8 @@ from pipeline.core import tables
 from pipeline.core.paths import DataPaths
 from pipeline.formats.catalog import trace_model
 from pipeline.model.arcs import arc_model
-from pipeline.stages.recover import bag_events
 from pipeline.stages.recover.route import agreement, edge_arcs, read_feedback, step_mask
+from pipeline.stages.recover.stage import bag_events
 from tests.stages.recover.conftest import bag_of, truth_of
 
 
