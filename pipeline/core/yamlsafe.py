@@ -29,6 +29,7 @@ def read_yaml(
     path: Path | str,
     *,
     max_bytes: int = MAX_BYTES,
+    max_depth: int = MAX_DEPTH,
     aliases: bool = True,
 ) -> Any:
     """The parsed content of a YAML file; its size is checked before it is read."""
@@ -40,7 +41,7 @@ def read_yaml(
         data = p.read_bytes()
     except OSError as exc:
         raise YamlError(p, f"cannot read ({exc.strerror})") from exc
-    return load_yaml(data, str(p), max_bytes=max_bytes, aliases=aliases)
+    return load_yaml(data, str(p), max_bytes=max_bytes, max_depth=max_depth, aliases=aliases)
 
 
 def load_yaml(
