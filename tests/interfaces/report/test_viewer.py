@@ -61,7 +61,8 @@ def test_bag_traces_get_pages_with_their_recovered_traversals(
     "trace_health" not in db.STAGING, reason="the health table lands with branch arc-recovery"
 )
 def test_recovery_health_is_reported_without_ground_truth(bags: DataPaths, tmp_path: Path) -> None:
-    build_report(bags, tmp_path)  # no recovery.json: a real robot has no truth channel
+    # no recovery.json: a real robot has no truth channel
+    build_report(bags, tmp_path, recovery=tmp_path / "recovery.json")
     recovery = (tmp_path / "recovery.html").read_text()
     assert "recovery.json: not computed yet" in recovery
     assert "Recovery health without ground truth" in recovery
