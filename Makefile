@@ -240,7 +240,7 @@ typecheck: venv ## mypy (strict) over the package, tests and benchmarks
 docs: venv ## build the docs site (docs/, API pages from the docstrings) -> site/, warnings fail
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir site
 
-check: lint imports typecheck test ## lint, import contract, typecheck and test: what CI runs
+check: lint imports typecheck docs test ## lint, import contract, typecheck, docs and test: what CI runs
 
 bench: venv ## run every benchmark in bench/ (prints figures and the machine)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
