@@ -9,9 +9,9 @@ DATAROOT/worlds/): one arc, or a chain of arcs where the importer split a skip e
 
 Matching rule (one-to-one, per trace): a true traversal of nav2 edge e and a recovered event
 match when the event's arc is one of e's arcs and their time intervals have an IoU >= 0.5;
-pairs are taken greedily by IoU, highest first. A true traversal left over whose edge maps onto
-several arcs then matches a run of consecutive left-over events on those arcs, merged into one
-interval (IoU >= 0.5; its weight the length-weighted mean of theirs). The events table carries
+pairs are taken greedily by IoU, highest first. A true traversal of an edge that maps onto
+several arcs then matches the run of consecutive left-over events on those arcs with the best
+IoU, merged into one interval (IoU >= 0.5; its weight the length-weighted mean of theirs). The events table carries
 no direction, so direction is not checked. Precision = matched events / events, recall =
 matched true traversals / true traversals.
 """
@@ -157,6 +157,8 @@ def _match(
     cand: list[tuple[float, int, int]] = []
     for i, t in enumerate(truth):
         arcs = set(edge_arcs.get(t.edge, [t.edge]))
+        if len(arcs) > 1:
+            continue  # a split edge: matched by a run of events below
         for j in by_trace.get(t.trace, []):
             e = events[j]
             if e.arc in arcs:
@@ -173,7 +175,7 @@ def _match(
             used_e.add(j)
             pairs.append((truth[i], events[j]))
     # a skip edge split into a chain: a run of consecutive left-over events on its arcs
-    for i, t in enumerate(truth):
+    for i, t in sorted(enumerate(truth), key=lambda it: it[1].entry_ns):
         arcs = set(edge_arcs.get(t.edge, [t.edge]))
         if i in used_t or len(arcs) < 2:
             continue
@@ -243,7 +245,7 @@ def score(
     events = [e for e in events if e.trace in traces]
     pairs, used = _match(truth, events, edge_arcs)
     m = len(pairs)
-    precision = m / len(events) if events else 0.0
+    precision = len(used) / len(events) if events else 0.0
     recall = m / len(truth) if truth else 0.0
     f1 = 2 * precision * recall / (precision + recall) if m else 0.0
     werr = [abs(e.weight - t.weight) for t, e in pairs]

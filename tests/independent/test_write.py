@@ -18,6 +18,7 @@ from rosbags.highlevel import AnyReader
 
 from tests.independent import amcl, graphs, robot, schedule
 from tests.independent.messages import FEEDBACK_TOPIC, ROUTE_TOPIC
+from tests.independent.score import load_recovered, load_truth, score
 from tests.independent.write import TRUTH_DIR, Job, write_dataset
 
 TUESDAY_AFTERNOON = (
@@ -223,3 +224,9 @@ def test_the_pipeline_ingests_the_bags_without_a_reject(depot_bags: Path, tmp_pa
     (dp.root / "rosbag.yaml").write_text(f"world: {world}\n")
     ran = process_traces(dp, raw_files(depot_bags / "raw"), Settings(), jobs=1, progress=False)
     assert ran and {m.status for m in ran} == {"ok"}, [m.reason for m in ran]
+    # the scorer reads the recovered events back and scores every bag
+    events, edge_arcs, hashes = load_recovered(dp.root)
+    assert set(hashes) == {f"run-{i:04d}" for i in range(3)}
+    assert set(edge_arcs) == set(graphs.load(depot_bags / "graph.geojson").edges)
+    fig = score(load_truth(depot_bags), events, edge_arcs)
+    assert fig["traces"] == 3 and fig["recovered_events"] == len(events) > 0
