@@ -8,6 +8,7 @@ end node (nav2_route never reads an edge's geometry).
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from dataclasses import dataclass
@@ -182,40 +183,39 @@ def one_way() -> dict[str, Any]:
     return collection("one_way", nodes, edges)
 
 
-def warehouse(
-    aisles: int = 10, aisle_len: float = 20.0, spacing: float = 2.0, per_aisle: int = 6
-) -> dict[str, Any]:
-    """Parallel aisles ``spacing`` m apart between two cross aisles, each aisle split into
-    ``per_aisle`` edges, skip edges along some aisles (straight over one node), short 0.6 m
-    stubs beside the 20 m cross links, and a dock spur; about 60-100 nodes.
+def warehouse(aisles: int = 10, aisle_len: float = 20.0, spacing: float = 2.0) -> dict[str, Any]:
+    """Parallel aisles ``spacing`` m apart between a south and a north cross aisle: every other
+    aisle is one long edge (20 m), the ones between are chains of irregular edges (0.6 to 5 m)
+    with a skip edge over their middle node; a middle cross link joins the chained aisles over
+    the long ones without a node (edges crossing); 0.6 m stubs off the south cross aisle; a dock
+    road on the west with a skip edge; 60-100 nodes.
     """
     nodes: dict[int, tuple[float, float]] = {}
     pairs: list[tuple[int, int]] = []
-
-    def nid(a: int, k: int) -> int:
-        return a * (per_aisle + 1) + k
-
+    stops = [0.0, 1.0, 1.6, 5.0, 10.0, 11.2, 15.0, 19.4, 20.0]  # a chained aisle's nodes (20 m)
+    ends: list[tuple[int, int]] = []  # each aisle's south and north node
+    mids: dict[int, int] = {}  # chained aisle -> its node at 10 m
     for a in range(aisles):
-        for k in range(per_aisle + 1):
-            nodes[nid(a, k)] = (a * spacing, k * aisle_len / per_aisle)
-        pairs += [(nid(a, k), nid(a, k + 1)) for k in range(per_aisle)]
-    # cross aisles at both ends and in the middle join neighbouring aisles
+        x, base = a * spacing, 100 * (a + 1)
+        ys = [y * aisle_len / 20.0 for y in stops] if a % 2 else [0.0, aisle_len]
+        ids = [base + k for k in range(len(ys))]
+        nodes.update({n: (x, y) for n, y in zip(ids, ys, strict=True)})
+        pairs += list(itertools.pairwise(ids))
+        ends.append((ids[0], ids[-1]))
+        if a % 2:
+            mids[a] = ids[4]
+            pairs.append((ids[3], ids[5]))  # skip edge over the middle node
     for a in range(aisles - 1):
-        for k in (0, per_aisle // 2, per_aisle):
-            pairs.append((nid(a, k), nid(a + 1, k)))
-    # skip edges: straight along an aisle over its middle node
-    for a in range(0, aisles, 3):
-        pairs.append((nid(a, per_aisle // 2 - 1), nid(a, per_aisle // 2 + 1)))
-    base = aisles * (per_aisle + 1)
-    # short stubs (0.6 m) off the south cross aisle
-    for j, a in enumerate(range(1, aisles, 2)):
-        x, y = nodes[nid(a, 0)]
-        nodes[base + j] = (x, y - 0.6)
-        pairs.append((nid(a, 0), base + j))
-    # a long 20 m dock road along the west side, with a skip edge over its middle node
-    d0, d1, d2 = base + 50, base + 51, base + 52
-    nodes[d0], nodes[d1], nodes[d2] = (-3.0, 0.0), (-3.0, 10.0), (-3.0, 20.0)
-    pairs += [(d0, d1), (d1, d2), (d0, d2), (d0, nid(0, 0)), (d2, nid(0, per_aisle))]
+        pairs += [(ends[a][0], ends[a + 1][0]), (ends[a][1], ends[a + 1][1])]
+    chained = sorted(mids)
+    pairs += [(mids[a], mids[b]) for a, b in itertools.pairwise(chained)]  # over a long aisle
+    for j, a in enumerate(range(0, aisles, 2)):
+        x, y = nodes[ends[a][0]]
+        nodes[10 + j] = (x, y - 0.6)
+        pairs.append((ends[a][0], 10 + j))
+    d0, d1, d2 = 1, 2, 3
+    nodes[d0], nodes[d1], nodes[d2] = (-3.0, 0.0), (-3.0, aisle_len / 2), (-3.0, aisle_len)
+    pairs += [(d0, d1), (d1, d2), (d0, d2), (d0, ends[0][0]), (d2, ends[0][1])]
     return collection("warehouse", nodes, _two_way(pairs))
 
 

@@ -34,9 +34,10 @@ from rosbags.highlevel import AnyReader
 
 from tests.independent import graphs
 from tests.independent.score import Event, load_truth, render, score
-from tests.independent.write import TRUTH_DIR
 
 S = 1_000_000_000
+# leuvenmapmatching warns once per match that it searches without an R-tree (the graphs are small)
+logging.getLogger("be.kuleuven.cs.dtai.mapmatching").setLevel(logging.ERROR)
 GRID: dict[str, list[Any]] = {
     "matcher": ["newsonkrumm", "distance"],
     "sigma": [0.1, 0.25, 0.5],
@@ -51,24 +52,33 @@ class Params:
     beta: float = 2.0  # transition scale, m
 
 
-def poses(bag: Path, topic: str = "/amcl_pose") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_ns, x, y) of a bag's amcl_pose messages."""
-    t, x, y = [], [], []
+def poses(
+    bag: Path, topic: str = "/amcl_pose", cmd: str = "/cmd_vel"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(t_ns, x, y) of a bag's amcl_pose messages, and its nominal speed: the median commanded
+    speed while moving (m/s; 0.5 without /cmd_vel)."""
+    t, x, y, v = [], [], [], []
     with AnyReader([bag]) as r:
-        cons = [c for c in r.connections if c.topic == topic]
+        cons = [c for c in r.connections if c.topic in (topic, cmd)]
         for con, stamp, raw in r.messages(connections=cons):
-            m = r.deserialize(raw, con.msgtype)
+            m: Any = r.deserialize(raw, con.msgtype)
+            if con.topic == cmd:
+                lin = m.twist.linear.x if hasattr(m, "twist") else m.linear.x
+                if abs(lin) > 1e-3:
+                    v.append(abs(lin))
+                continue
             t.append(stamp)
             x.append(m.pose.pose.position.x)
             y.append(m.pose.pose.position.y)
-    return np.asarray(t, dtype=np.int64), np.asarray(x), np.asarray(y)
+    speed = float(np.median(v)) if v else 0.5
+    return np.asarray(t, dtype=np.int64), np.asarray(x), np.asarray(y), speed
 
 
 class Matcher:
     """One graph's map and a parameter setting."""
 
-    def __init__(self, graph: graphs.Graph, params: Params, speed_m_s: float) -> None:
-        self.graph, self.params, self.speed = graph, params, speed_m_s
+    def __init__(self, graph: graphs.Graph, params: Params) -> None:
+        self.graph, self.params, self.speed = graph, params, 0.5
         self.map = InMemMap(graph.name, use_latlon=False, use_rtree=False, index_edges=True)
         for n, (x, y) in graph.nodes.items():
             self.map.add_node(n, (y, x))
@@ -84,14 +94,22 @@ class Matcher:
 
     def _matcher(self) -> Any:
         p = self.params
-        common = dict(max_dist=max(2.0, 8 * p.sigma), obs_noise=p.sigma,
-                      non_emitting_states=True, max_lattice_width=8)  # fmt: skip
+        common = dict(
+            max_dist=max(2.0, 8 * p.sigma),
+            obs_noise=p.sigma,
+            non_emitting_states=True,
+            max_lattice_width=8,
+        )
         if p.matcher == "distance":
             return DistanceMatcher(self.map, dist_noise=p.beta, **common)
         return NewsonKrummMatcher(self.map, beta=p.beta, **common)
 
-    def traversals(self, trace: str, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> list[Event]:
-        """The matched path of one trace as traversal events (arc = the edge's undirected key)."""
+    def traversals(
+        self, trace: str, t: np.ndarray, x: np.ndarray, y: np.ndarray, speed_m_s: float
+    ) -> list[Event]:
+        """The matched path of one trace as traversal events (arc = the edge's undirected key),
+        timed and weighted at the trace's nominal speed."""
+        self.speed = speed_m_s
         if t.size < 2:
             return []
         m = self._matcher()
@@ -117,68 +135,66 @@ class Matcher:
     def _timed(self, trace: str, runs: list[list[tuple[int, int | None, float]]]) -> list[Event]:
         v = self.speed
         obs = [[(tt, d) for _, tt, d in r if tt is not None] for r in runs]
-        span: list[tuple[float, float] | None] = []
+        lo = np.full(len(runs), np.nan)  # entry, ns (NaN: not timed yet)
+        hi = np.full(len(runs), np.nan)
         for k, (r, o) in enumerate(zip(runs, obs, strict=True)):
             if not o:
-                span.append(None)
                 continue
             length = self.graph.edges[r[0][0]].length_m
             prev_t = next((p[-1][0] for p in reversed(obs[:k]) if p), None)
             next_t = next((p[0][0] for p in obs[k + 1 :] if p), None)
-            a = o[0][0] - o[0][1] / v * S
-            b = o[-1][0] + (length - o[-1][1]) / v * S
+            lo[k] = o[0][0] - o[0][1] / v * S
+            hi[k] = o[-1][0] + (length - o[-1][1]) / v * S
             if prev_t is not None:
-                a = max(a, prev_t)
+                lo[k] = max(lo[k], prev_t)
             if next_t is not None:
-                b = min(b, next_t)
-            span.append((a, b))
+                hi[k] = min(hi[k], next_t)
         # non-emitting runs share the gap between their timed neighbours by length
         k = 0
         while k < len(runs):
-            if span[k] is not None:
+            if not np.isnan(lo[k]):
                 k += 1
                 continue
             j = k
-            while j < len(runs) and span[j] is None:
+            while j < len(runs) and np.isnan(lo[j]):
                 j += 1
-            before = span[k - 1][1] if k > 0 and span[k - 1] is not None else None
-            after = span[j][0] if j < len(runs) and span[j] is not None else None
-            if before is not None and after is not None and after > before:
+            if k > 0 and j < len(runs) and lo[j] > hi[k - 1]:
                 lens = np.array([self.graph.edges[runs[i][0][0]].length_m for i in range(k, j)])
-                cuts = before + np.concatenate([[0.0], np.cumsum(lens)]) / lens.sum() * (after - before)
-                for i in range(k, j):
-                    span[i] = (float(cuts[i - k]), float(cuts[i - k + 1]))
+                cuts = np.concatenate([[0.0], np.cumsum(lens)]) / lens.sum()
+                cuts = hi[k - 1] + cuts * (lo[j] - hi[k - 1])
+                lo[k:j], hi[k:j] = cuts[:-1], cuts[1:]
             k = j
         # one path: where two consecutive traversals overlap, they meet halfway
-        timed = [k for k, sp in enumerate(span) if sp is not None]
+        timed = np.flatnonzero(~np.isnan(lo)).tolist()
         for i, j in itertools.pairwise(timed):
-            a, b = span[i], span[j]
-            if a is not None and b is not None and a[1] > b[0]:
-                mid = (max(a[0], b[0]) + min(a[1], b[1])) / 2
-                span[i], span[j] = (a[0], mid), (mid, b[1])
+            if hi[i] > lo[j]:
+                mid = (max(lo[i], lo[j]) + min(hi[i], hi[j])) / 2
+                hi[i] = lo[j] = mid
         out = []
-        for r, sp in zip(runs, span, strict=True):
-            if sp is None or sp[1] <= sp[0]:
+        for k, r in enumerate(runs):
+            if np.isnan(lo[k]) or hi[k] <= lo[k]:
                 continue
             e = self.graph.edges[r[0][0]]
-            w = (sp[1] - sp[0]) / S * v / e.length_m
-            out.append(Event(trace, self.key[e.id], int(sp[0]), int(sp[1]), w, e.length_m))
+            w = (hi[k] - lo[k]) / S * v / e.length_m
+            out.append(Event(trace, self.key[e.id], int(lo[k]), int(hi[k]), float(w), e.length_m))
         return out
 
 
-def run_dataset(folder: Path, params: Params, bags: int | None = None) -> tuple[list[Event], dict[int, list[int]]]:
-    """The matcher's events on a writer dataset's bags (the first ``bags``), and the edge -> key map."""
-    settings = json.loads((folder / TRUTH_DIR / "writer.json").read_text())
-    g = graphs.load(folder / "graph.geojson")
-    mm = Matcher(g, params, float(settings["speed_m_s"]))
+def run_dataset(
+    folder: Path, params: Params, bags: int | None = None
+) -> tuple[list[Event], dict[int, list[int]]]:
+    """The matcher's events on the first ``bags`` bags of DIR/raw on DIR/graph.geojson, and the
+    nav2 edge -> key map for the scorer."""
+    mm = Matcher(graphs.load(folder / "graph.geojson"), params)
     events: list[Event] = []
     for bag in sorted((folder / "raw").iterdir())[:bags]:
-        t, x, y = poses(bag)
-        events += mm.traversals(bag.name, t, x, y)
+        t, x, y, speed = poses(bag)
+        events += mm.traversals(bag.name, t, x, y, speed)
     return events, {e: [k] for e, k in mm.key.items()}
 
 
 def evaluate(folder: Path, params: Params, bags: int | None = None) -> dict[str, Any]:
+    """The matcher's figures on DIR's first ``bags`` bags against DIR's truth."""
     events, edge_arcs = run_dataset(folder, params, bags)
     names = {b.name for b in sorted((folder / "raw").iterdir())[:bags]}
     truth = [t for t in load_truth(folder) if t.trace in names]
@@ -197,20 +213,24 @@ def tune(train: Path, bags: int = 5) -> tuple[Params, list[dict[str, Any]]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tests.independent.mapmatch", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="python -m tests.independent.mapmatch",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--truth", type=Path, required=True, help="a writer dataset (its --out)")
     ap.add_argument("--train", type=Path, default=None, help="a writer dataset to tune on")
     ap.add_argument("--train-bags", type=int, default=5)
     ap.add_argument("--bags", type=int, default=None, help="score only the first N bags")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
-    logging.getLogger("be.kuleuven.cs.dtai.mapmatching").setLevel(logging.ERROR)
     params = Params()
     if a.train is not None:
         t0 = time.monotonic()
-        params, tried = tune(a.train, a.train_bags)
-        print(f"tuned on {a.train_bags} bags of {a.train} in {time.monotonic() - t0:.0f} s: {params}")
+        params, _ = tune(a.train, a.train_bags)
+        print(
+            f"tuned on {a.train_bags} bags of {a.train} in {time.monotonic() - t0:.0f} s: {params}"
+        )
     fig = evaluate(a.truth, params, a.bags)
     print(render(fig))
     if a.json:

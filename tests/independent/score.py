@@ -8,10 +8,13 @@ edge maps onto the world's arcs that list it (``forward``/``reverse`` of the wor
 DATAROOT/worlds/): one arc, or a chain of arcs where the importer split a skip edge.
 
 Matching rule (one-to-one, per trace): a true traversal of nav2 edge e and a recovered event
-match when the event's arc is one of e's arcs and their time intervals have an IoU >= 0.5;
-pairs are taken greedily by IoU, highest first. A true traversal of an edge that maps onto
+match when the event's arc is one of e's arcs and their time intervals overlap by at least half
+of the shorter one (overlap / min(duration) >= 0.5, so an event that starts late and ends early
+inside the true traversal still counts: its timing is measured by the entry/exit errors and the
+duration ratio); pairs are taken greedily, largest overlap share first. ``f1_iou`` is the same
+with the strict rule, IoU >= 0.5. A true traversal of an edge that maps onto
 several arcs then matches the run of consecutive left-over events on those arcs with the best
-IoU, merged into one interval (IoU >= 0.5; its weight the length-weighted mean of theirs). The events table carries
+share, merged into one interval (share >= 0.5; its weight the length-weighted mean of theirs). The events table carries
 no direction, so direction is not checked. Precision = matched events / events, recall =
 matched true traversals / true traversals.
 """
@@ -24,6 +27,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +38,7 @@ import yaml
 
 from tests.independent.write import TRUTH_DIR
 
-IOU_MIN = 0.5
+SHARE_MIN = 0.5
 TOO_FAST = 0.5  # weight below this: faster than twice the nominal speed
 
 
@@ -59,10 +63,22 @@ class Truth:
 
 
 def iou(a0: int, a1: int, b0: int, b1: int) -> float:
+    """Intersection over union of two intervals."""
     inter = min(a1, b1) - max(a0, b0)
     if inter <= 0:
         return 0.0
     return inter / (max(a1, b1) - min(a0, b0))
+
+
+def share(a0: int, a1: int, b0: int, b1: int) -> float:
+    """Intersection over the shorter of two intervals."""
+    inter = min(a1, b1) - max(a0, b0)
+    if inter <= 0:
+        return 0.0
+    return inter / max(1, min(a1 - a0, b1 - b0))
+
+
+Measure = Callable[[int, int, int, int], float]
 
 
 def load_truth(folder: Path) -> list[Truth]:
@@ -148,7 +164,10 @@ def load_recovered(data: Path) -> tuple[list[Event], dict[int, list[int]], dict[
 
 
 def _match(
-    truth: list[Truth], events: list[Event], edge_arcs: dict[int, list[int]]
+    truth: list[Truth],
+    events: list[Event],
+    edge_arcs: dict[int, list[int]],
+    measure: Measure = share,
 ) -> tuple[list[tuple[Truth, Event]], set[int]]:
     """Matched (truth, recovered) pairs and the indices of the events they consumed."""
     by_trace: dict[str, list[int]] = {}
@@ -162,8 +181,8 @@ def _match(
         for j in by_trace.get(t.trace, []):
             e = events[j]
             if e.arc in arcs:
-                u = iou(t.entry_ns, t.exit_ns, e.entry_ns, e.exit_ns)
-                if u >= IOU_MIN:
+                u = measure(t.entry_ns, t.exit_ns, e.entry_ns, e.exit_ns)
+                if u >= SHARE_MIN:
                     cand.append((-u, i, j))
     cand.sort()
     used_t: set[int] = set()
@@ -189,10 +208,10 @@ def _match(
                 k += 1
             k += 1 if not run else 0
             if run:
-                u = iou(t.entry_ns, t.exit_ns, events[run[0]].entry_ns, events[run[-1]].exit_ns)
+                u = measure(t.entry_ns, t.exit_ns, events[run[0]].entry_ns, events[run[-1]].exit_ns)
                 if u > best[0]:
                     best = (u, run)
-        if best[0] >= IOU_MIN:
+        if best[0] >= SHARE_MIN:
             run = best[1]
             es = [events[j] for j in run]
             ln = sum(e.length_m for e in es) or 1.0
@@ -248,6 +267,10 @@ def score(
     precision = len(used) / len(events) if events else 0.0
     recall = m / len(truth) if truth else 0.0
     f1 = 2 * precision * recall / (precision + recall) if m else 0.0
+    strict, used_strict = _match(truth, events, edge_arcs, iou)
+    p_iou = len(used_strict) / len(events) if events else 0.0
+    r_iou = len(strict) / len(truth) if truth else 0.0
+    f1_iou = 2 * p_iou * r_iou / (p_iou + r_iou) if strict else 0.0
     werr = [abs(e.weight - t.weight) for t, e in pairs]
     entry = [(e.entry_ns - t.entry_ns) / 1e9 for t, e in pairs]
     exit_ = [(e.exit_ns - t.exit_ns) / 1e9 for t, e in pairs]
@@ -263,6 +286,7 @@ def score(
         "precision": precision,
         "recall": recall,
         "f1": f1,
+        "f1_iou": f1_iou,
         "weight_error_median": _q(werr, 0.5),
         "weight_error_p90": _q(werr, 0.9),
         "overlap_s": overlap_s,
@@ -277,7 +301,8 @@ def score(
         "duration_ratio_median": _q(ratio, 0.5),
         "duration_ratio_median_under_2m": _q(short, 0.5),
         "unmatched_events": len(events) - len(used),
-        "rule": f"same nav2 edge (its arcs), time IoU >= {IOU_MIN}, one-to-one, greedy by IoU",
+        "rule": f"same nav2 edge (its arcs), overlap >= {SHARE_MIN} of the shorter interval, "
+        f"one-to-one, greedy; f1_iou: IoU >= {SHARE_MIN}",
     }
 
 
@@ -288,6 +313,7 @@ LINES = [
     ("precision", "precision", "{:.3f}"),
     ("recall", "recall", "{:.3f}"),
     ("F1", "f1", "{:.3f}"),
+    ("F1, strict timing (IoU >= 0.5)", "f1_iou", "{:.3f}"),
     ("weight error, median", "weight_error_median", "{:.3f}"),
     ("weight error, p90", "weight_error_p90", "{:.3f}"),
     ("overlap, s per trace", "overlap_s_per_trace", "{:.2f}"),

@@ -55,3 +55,12 @@ def test_a_chain_matches_only_a_split_edge_and_only_once() -> None:
     # a wrong trace never matches; events of traces without truth are not counted
     fig = score([_t(1, 0, 10)], [Event("run-1", 1, 0, 10 * S, 1.0)], EDGE_ARCS)
     assert fig["matched"] == 0 and fig["recovered_events"] == 0
+
+
+def test_an_event_inside_the_true_traversal_matches_but_not_by_iou() -> None:
+    # recovered 4 s of a 10 s traversal: overlap / shorter = 1, IoU = 0.4
+    fig = score([_t(1, 0, 10)], [_e(1, 3, 7, 0.4)], EDGE_ARCS)
+    assert fig["f1"] == 1.0 and fig["f1_iou"] == 0.0
+    assert fig["duration_ratio_median"] == pytest.approx(0.4)
+    assert fig["entry_error_s_median"] == pytest.approx(3.0)
+    assert fig["exit_error_s_median"] == pytest.approx(-3.0)
