@@ -33,7 +33,9 @@ import polars as pl
 import yaml
 
 sys.path.insert(0, str(Path(__file__).parent))
-sys.path.insert(0, str(Path(__file__).parents[1]))  # tests.independent: the writer, scorer, baseline
+sys.path.insert(
+    0, str(Path(__file__).parents[1])
+)  # tests.independent: the writer, scorer, baseline
 from common import machine
 
 from pipeline.core.paths import REPO, DataPaths
@@ -162,7 +164,7 @@ def baseline(
     folder: Path, train: Path, train_bags: int, bags: list[Path], jobs: int
 ) -> tuple[dict[str, Any], mapmatch.Params, float]:
     t0 = time.monotonic()
-    params, _ = mapmatch.tune(train, train_bags)
+    params, _ = mapmatch.tune(train, train_bags, jobs)
     tuned = time.monotonic() - t0
     graph = folder / "graph.geojson"
     with ProcessPoolExecutor(max_workers=jobs) as pool:

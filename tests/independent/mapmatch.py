@@ -22,6 +22,7 @@ import itertools
 import json
 import logging
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -201,13 +202,19 @@ def evaluate(folder: Path, params: Params, bags: int | None = None) -> dict[str,
     return {**score(truth, events, edge_arcs), "params": params.__dict__}
 
 
-def tune(train: Path, bags: int = 5) -> tuple[Params, list[dict[str, Any]]]:
+def _evaluate(args: tuple[Path, Params, int]) -> dict[str, Any]:
+    return evaluate(*args)
+
+
+def tune(train: Path, bags: int = 5, jobs: int = 1) -> tuple[Params, list[dict[str, Any]]]:
     """The grid's best setting on the training bags: highest F1, then lowest median weight error."""
-    tried = []
-    for matcher, sigma, beta in itertools.product(GRID["matcher"], GRID["sigma"], GRID["beta"]):
-        p = Params(matcher, sigma, beta)
-        fig = evaluate(train, p, bags)
-        tried.append(fig)
+    grid = [Params(m, s, b) for m, s, b in itertools.product(*GRID.values())]
+    work = [(train, p, bags) for p in grid]
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            tried = list(pool.map(_evaluate, work))
+    else:
+        tried = [_evaluate(w) for w in work]
     best = max(tried, key=lambda f: (round(f["f1"], 4), -f["weight_error_median"]))
     return Params(**best["params"]), tried
 
