@@ -38,7 +38,7 @@ _ := $(shell mkdir -p $(DATA)/.stamps && find $(DATA)/raw -maxdepth 2 \( -name '
 	-o -name metadata.yaml \) -printf '%P %s %T@\n' 2>/dev/null | sort > $(RAW_LIST).new; \
 	cmp -s $(RAW_LIST).new $(RAW_LIST) && rm -f $(RAW_LIST).new || mv -f $(RAW_LIST).new $(RAW_LIST))
 
-.PHONY: all help venv lock data process train eval learning learning-precise eval-report report nav2 loop noise-curve test fuzz lint imports typecheck check bench \
+.PHONY: all help venv lock data process train eval learning learning-precise eval-report report nav2 loop noise-curve test fuzz lint imports typecheck check bench bench-recovery \
 	paper noisy grid-eval grid-study grid-tune grid-test grid-ablations grid-offmap \
 	clean distclean
 
@@ -241,6 +241,10 @@ check: lint imports typecheck test ## lint, import contract, typecheck and test:
 
 bench: venv ## run every benchmark in bench/ (prints figures and the machine)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+BAGS ?= 200
+bench-recovery: venv ## recovery on independent bags vs map matching (BAGS=200 per dataset)
+	$(PY) bench/bench_recovery.py --bags $(BAGS)
 
 # Worlds imported from a site's files (README, "Bring your own robot: the site"): rerun by hand,
 # never as a dependency, since the site files live outside the repository.
