@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from tests.independent import graphs, mapmatch
-from tests.independent.score import load_truth
+from tests.independent.score import load_truth, score
 from tests.independent.write import Job, write_dataset
 
 
@@ -31,7 +31,7 @@ def test_the_baseline_recovers_one_path_of_real_edges(crossing_bags: Path) -> No
         mine = sorted((e for e in events if e.trace == trace), key=lambda e: e.entry_ns)
         for a, b in itertools.pairwise(mine):
             assert a.exit_ns <= b.entry_ns  # never two edges at once
-    fig = mapmatch.evaluate(crossing_bags, mapmatch.Params())
+    fig = score(load_truth(crossing_bags), events, edge_arcs)
     assert fig["true_traversals"] == len(load_truth(crossing_bags))
     assert fig["overlap_s"] == 0.0 and fig["matched"] > 0
 
