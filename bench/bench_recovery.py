@@ -84,53 +84,40 @@ def skip_edges(g: graphs.Graph) -> dict[int, list[int]]:
 
 def import_world(folder: Path, name: str, log: Path) -> tuple[Path, dict[int, list[int]], str]:
     """The world of a dataset's graph.geojson; where the importer refuses it, the world of the
-    graph less its skip edges. Returns (world, skip edge -> its sub-edges, note)."""
+    graph less its skip edges and self-loops (which the writer never drives). Returns (world,
+    skip edge -> its sub-edges, note)."""
     world = folder / "world.yaml"
-    ok, err = run(
-        [
-            *SITCOST,
-            "world",
-            "import",
-            str(folder / "graph.geojson"),
-            "--timezone",
-            TZ,
-            "--name",
-            name,
-            "--out",
-            str(world),
-        ],
-        log,
-    )
+    cmd = [*SITCOST, "world", "import", "--timezone", TZ, "--name", name, "--out", str(world)]
+    ok, err = run([*cmd, str(folder / "graph.geojson")], log)
     if ok:
         return world, {}, ""
     g = graphs.load(folder / "graph.geojson")
     skips = skip_edges(g)
     fc = json.loads((folder / "graph.geojson").read_text())
+    feats = fc["features"]
+    loops = {
+        f["properties"]["id"]
+        for f in feats
+        if f["geometry"]["type"] != "Point"
+        and f["properties"]["startid"] == f["properties"]["endid"]
+    }
     fc["features"] = [
         f
-        for f in fc["features"]
-        if f["properties"].get("id") not in skips or f["geometry"]["type"] == "Point"
+        for f in feats
+        if f["geometry"]["type"] == "Point" or f["properties"].get("id") not in skips.keys() | loops
     ]
-    stripped = graphs.write(fc, folder / "graph-no-skip.geojson")
-    ok2, err2 = run(
-        [
-            *SITCOST,
-            "world",
-            "import",
-            str(stripped),
-            "--timezone",
-            TZ,
-            "--name",
-            name,
-            "--out",
-            str(world),
-        ],
-        log,
-    )
-    note = f"import refused: {err.removeprefix('sitcost: ')}"
+    stripped = graphs.write(fc, folder / "graph-stripped.geojson")
+    ok2, err2 = run([*cmd, str(stripped)], log)
     if not ok2:
-        raise SystemExit(f"{folder}: import fails even without skip edges: {err2}")
-    return world, skips, f"{note}; measured without its {len(skips)} skip edges"
+        raise SystemExit(f"{folder}: import fails even without skip edges and self-loops: {err2}")
+    return (
+        world,
+        skips,
+        (
+            f"import refused: {err.removeprefix('sitcost: ')}; measured without its "
+            f"{len(skips)} skip edges and {len(loops)} self-loops"
+        ),
+    )
 
 
 def process(folder: Path, world: Path, jobs: int, log: Path) -> float:
