@@ -347,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     for name, (spec, seed) in sets.items():
         rows.append(writer_set(name, spec, seed, a, log))
-        print(f"{name}: done at {time.monotonic() - t0:.0f} s", file=sys.stderr, flush=True)
+        print(table(rows[-1:]), f"\n({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
     if "sim-depot" in only:
         rows.append(sim_set(a, log))
     print(table(rows))
