@@ -183,28 +183,33 @@ def one_way() -> dict[str, Any]:
     return collection("one_way", nodes, edges)
 
 
-def warehouse(aisles: int = 10, aisle_len: float = 20.0, spacing: float = 2.0) -> dict[str, Any]:
+def warehouse(
+    aisles: int = 10, aisle_len: float = 20.0, spacing: float = 2.0, per_aisle: int = 8
+) -> dict[str, Any]:
     """Parallel aisles ``spacing`` m apart between a south and a north cross aisle: every other
-    aisle is one long edge (20 m), the ones between are chains of irregular edges (0.6 to 5 m)
-    with a skip edge over their middle node; a middle cross link joins the chained aisles over
-    the long ones without a node (edges crossing); 0.6 m stubs off the south cross aisle; a dock
-    road on the west with a skip edge; 60-100 nodes.
+    aisle is one long edge (``aisle_len``, 20 m), the ones between are chains of ``per_aisle``
+    edges (a 0.6 m one at the south end, the rest even) with a skip edge over their middle node;
+    a middle cross link joins the chained aisles over the long ones without a node (edges
+    crossing); 0.6 m stubs off the south cross aisle; a dock road on the west with a skip edge;
+    60-100 nodes by default.
     """
     nodes: dict[int, tuple[float, float]] = {}
     pairs: list[tuple[int, int]] = []
-    stops = [0.0, 1.0, 1.6, 5.0, 10.0, 11.2, 15.0, 19.4, 20.0]  # a chained aisle's nodes (20 m)
+    rest = [0.6 + (aisle_len - 0.6) * k / (per_aisle - 1) for k in range(per_aisle)]
+    stops = [0.0, *rest]  # a chained aisle's nodes
+    mid = len(stops) // 2
     ends: list[tuple[int, int]] = []  # each aisle's south and north node
     mids: dict[int, int] = {}  # chained aisle -> its node at 10 m
     for a in range(aisles):
         x, base = a * spacing, 100 * (a + 1)
-        ys = [y * aisle_len / 20.0 for y in stops] if a % 2 else [0.0, aisle_len]
+        ys = stops if a % 2 else [0.0, aisle_len]
         ids = [base + k for k in range(len(ys))]
         nodes.update({n: (x, y) for n, y in zip(ids, ys, strict=True)})
         pairs += list(itertools.pairwise(ids))
         ends.append((ids[0], ids[-1]))
         if a % 2:
-            mids[a] = ids[4]
-            pairs.append((ids[3], ids[5]))  # skip edge over the middle node
+            mids[a] = ids[mid]
+            pairs.append((ids[mid - 1], ids[mid + 1]))  # skip edge over the middle node
     for a in range(aisles - 1):
         pairs += [(ends[a][0], ends[a + 1][0]), (ends[a][1], ends[a + 1][1])]
     chained = sorted(mids)
