@@ -221,7 +221,7 @@ def warehouse(
     d0, d1, d2 = 1, 2, 3
     nodes[d0], nodes[d1], nodes[d2] = (-3.0, 0.0), (-3.0, aisle_len / 2), (-3.0, aisle_len)
     pairs += [(d0, d1), (d1, d2), (d0, d2), (d0, ends[0][0]), (d2, ends[0][1])]
-    return collection("warehouse", nodes, _two_way(pairs))
+    return collection("warehouse", nodes, _two_way(pairs, first_id=5000))  # above the node ids
 
 
 HAND_MADE = {

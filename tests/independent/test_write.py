@@ -231,3 +231,11 @@ def test_the_pipeline_ingests_the_bags_without_a_reject(depot_bags: Path, tmp_pa
     assert set(edge_arcs) == set(graphs.load(depot_bags / "graph.geojson").edges)
     fig = score(load_truth(depot_bags), events, edge_arcs)
     assert fig["traces"] == 2 and fig["recovered_events"] == len(events) > 0
+
+
+def test_no_id_is_both_a_node_and_an_edge() -> None:
+    for name, make in graphs.HAND_MADE.items():
+        feats = make()["features"]
+        nodes = {f["properties"]["id"] for f in feats if f["geometry"]["type"] == "Point"}
+        edges = [f["properties"]["id"] for f in feats if f["geometry"]["type"] != "Point"]
+        assert not nodes & set(edges) and len(set(edges)) == len(edges), name
