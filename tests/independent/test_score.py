@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
-from tests.independent.score import Event, Truth, score
+from tests.independent.score import Event, Truth, score, world_edge_arcs
 
 S = 1_000_000_000
 # nav2 edge -> arcs: edge 5 is a skip edge the importer split into arcs 3 and 4
@@ -64,3 +66,23 @@ def test_an_event_inside_the_true_traversal_matches_but_not_by_iou() -> None:
     assert fig["duration_ratio_median"] == pytest.approx(0.4)
     assert fig["entry_error_s_median"] == pytest.approx(3.0)
     assert fig["exit_error_s_median"] == pytest.approx(-3.0)
+
+
+def test_a_split_skip_edge_maps_onto_its_chain_of_arcs(tmp_path: Path) -> None:
+    # a world as the importer writes one where edge 5018 (203 -> 205) passes over node 204
+    world = tmp_path / "w.yaml"
+    world.write_text(
+        "nodes:\n"
+        "  - {id: '203', x: 0.0, y: 0.0}\n  - {id: '204', x: 3.0, y: 0.0}\n"
+        "  - {id: '205', x: 7.0, y: 0.0}\n"
+        "arcs:\n"
+        "  - {id: 5008, from: '203', to: '204', forward: [5008, 5018], reverse: [5009, 5019]}\n"
+        "  - {id: 5010, from: '204', to: '205', forward: [5010, 5018], reverse: [5011, 5019]}\n"
+    )
+    edge_arcs, length = world_edge_arcs(world)
+    assert edge_arcs[5018] == [5008, 5010] and edge_arcs[5019] == [5008, 5010]
+    assert edge_arcs[5008] == [5008] and length == {5008: 3.0, 5010: 4.0}
+    truth = [Truth("run-0", 5018, 0, 14 * S, 1.0, 7.0)]
+    events = [_e(5008, 0, 6, 1.0, 3.0), _e(5010, 6, 14, 1.0, 4.0)]
+    fig = score(truth, events, edge_arcs)
+    assert fig["matched"] == 1 and fig["precision"] == 1.0 and fig["recall"] == 1.0
