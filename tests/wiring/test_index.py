@@ -15,7 +15,7 @@ from pipeline.core.manifest import Manifest, read_manifest, write_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.formats.trace import read_trace
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import index, run
+from pipeline.wiring import index, run, shells
 from pipeline.wiring.run import Settings, process_traces
 from tests.hostile import rewrite_trace
 
@@ -63,7 +63,7 @@ def test_a_copied_data_root_is_checked_the_slow_way_once(
 
 def test_what_the_index_calls_up_to_date_process_trace_leaves_alone(indexed: DataPaths) -> None:
     for f in _files(indexed):
-        assert run.process_trace(indexed, f, Settings()) == []
+        assert shells.process_trace(indexed, f, Settings()) == []
 
 
 def test_a_changed_raw_file_is_processed_again(indexed: DataPaths) -> None:
@@ -173,7 +173,7 @@ def test_a_rejection_for_a_vanished_input_gets_no_row(indexed: DataPaths) -> Non
     assert m is not None
     write_manifest(indexed, Manifest("traversals", trace, "rejected", "gone", key=""))
     assert _stale(indexed) == [trace]
-    row = run.index_row(indexed, _files(indexed)[0], Settings(), [], "-")
+    row = shells.index_row(indexed, _files(indexed)[0], Settings(), [], "-")
     assert row is None  # a keyless manifest is no verdict: never taken as up to date
     _run(indexed)
     assert read_manifest(indexed, "traversals", trace) == m and _stale(indexed) == []
@@ -222,7 +222,7 @@ def test_the_run_checker_sees_what_verdict_sees(indexed: DataPaths) -> None:
     # the packed stats and verdicts of index.files / index.stats / index.verdict
     rows = index.read(indexed)
     check = index.Checker(indexed)
-    keys = run.settings_keys(Settings())
+    keys = shells.settings_keys(Settings())
     trace = _files(indexed)[1].stem
     _alter("events")(indexed, trace)
     for f in _files(indexed):
@@ -259,7 +259,8 @@ def test_the_raw_listing(tmp_path: Path) -> None:
     listed = run.raw_files(raw)
     got = [Path(p) for p in listed]
     assert all(isinstance(p, str) for p in listed) and got == sorted(got)
-    assert [p.name for p in got] == ["..mcap", "b.mcap", "bag.v2", "dir.mcap"]
+    # every folder is an input: a rosbag2 folder, or one whose reject says why it is not
+    assert [p.name for p in got] == ["..mcap", "b.mcap", "bag.v2", "d.mcap", "dir.mcap", "plain"]
     # one stat each gives the ids trace_id gives: a folder's is its name, a file's its stem
     names, ids, sts = run._listing([*got, raw / "gone.v1.mcap", str(got[1])])
     files = [Path(f) for f in names]
@@ -268,6 +269,6 @@ def test_the_raw_listing(tmp_path: Path) -> None:
     odd = [*names, "raw/a.mcap", "raw/../b/c.mcap", "x.mcap", "raw/.", "raw/..", "raw/", "/x"]
     assert list(run._abspaths(odd)) == [os.path.abspath(f) for f in odd]
     assert ids == [trace_id(f) for f in files]
-    assert ids[1:] == ["b", "bag.v2", "dir.mcap", "gone.v1"]
-    assert [st is None for st in sts] == [False] * 4 + [True]
+    assert ids[1:] == ["b", "bag.v2", "d.mcap", "dir.mcap", "gone.v1", "plain"]
+    assert [st is None for st in sts] == [False] * 5 + [True, False]
     assert run.raw_files(tmp_path / "none") == []
