@@ -276,7 +276,7 @@ def sim_set(a: argparse.Namespace, log: Path) -> dict[str, Any]:
         )
     row: dict[str, Any] = {
         "dataset": "sim-depot",
-        "bags": len(bags),
+        "bags": len(list((folder / "raw").iterdir())),
         "process_s": process_s,
         "note": "simulator's bags; sitcost eval: F1 {f1:.3f}, median weight error {median_weight_error:.3f}".format(
             **official
