@@ -289,6 +289,9 @@ def cmd_nav2(args: argparse.Namespace) -> int:
     from pipeline.interfaces.nav2 import route_graph_geojson, write_route_graph
     from pipeline.model.costs import CostLookup, Situation
 
+    missing = [o for o, v in (("--when", args.when), ("--out", args.out)) if v is None]
+    if missing:
+        raise UsageError(f"nav2: {' and '.join(missing)} required (or: sitcost nav2 windows)")
     dp = _dp(args)
     world = dataset_world(dp, args.world)
     s = _situation(args)
@@ -429,9 +432,12 @@ def _scheduler_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _situation_options(p: argparse.ArgumentParser) -> None:
+def _situation_options(p: argparse.ArgumentParser, when_required: bool = True) -> None:
     p.add_argument(
-        "--when", required=True, type=when_arg, help="local time, ISO 8601 (2024-03-06T12:15)"
+        "--when",
+        required=when_required,
+        type=when_arg,
+        help="local time, ISO 8601 (2024-03-06T12:15)" + ("" if when_required else " (required)"),
     )
     p.add_argument("--speed", type=finite_positive, default=35.0, help="commanded speed, cm/s (35)")
     p.add_argument("--goal", help="goal node of the task (default: unknown)")
@@ -576,8 +582,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=cmd_plan)
 
     s = sub.add_parser("nav2", help="a situation's costs as a Nav2 route-server GeoJSON graph")
-    _situation_options(s)
-    s.add_argument("--out", required=True, help="output .geojson")
+    _situation_options(s, when_required=False)  # `nav2 windows` takes a range instead
+    s.add_argument("--out", help="output .geojson (required)")
     s.add_argument("--frame", default="map", help="frame of the node coordinates (map)")
     s.add_argument(
         "--overridable",
@@ -585,6 +591,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="let Nav2's edge scorer plugins re-score edges (default: use the file's cost)",
     )
     s.set_defaults(fn=cmd_nav2)
+    from pipeline.interfaces.nav2_windows import register as register_nav2_windows
+
+    register_nav2_windows(s)
 
     s = sub.add_parser(
         "scene", help="the route graph's learned costs through a day as a Foxglove MCAP scene"
