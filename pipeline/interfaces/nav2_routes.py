@@ -173,7 +173,7 @@ def _worse(
 def routes_by_window(world: World, export: LiveExport) -> dict[str, Any]:
     """Which task routes change when, and what each window's routes are worth.
 
-    Tasks are the ordered pairs of :func:`task_nodes`. Per window: ``changed``, the tasks whose
+    Tasks are the ordered pairs of :func:`task_nodes` that a route joins. Per window: ``changed``, the tasks whose
     route of the window before now costs more than their new route (a route swapped for one of
     equal cost is no change); ``off_nominal``, the tasks not on their nominal route (every
     weight 1); ``saved_s``, seconds per task the window's routes save against the nominal
@@ -182,8 +182,10 @@ def routes_by_window(world: World, export: LiveExport) -> dict[str, Any]:
     """
     ids = _node_index(export.graph)
     stops = task_nodes(world)
-    pairs = [(s, g) for s in stops for g in stops if s != g]
-    base = _routes(RouteServer.load(export.graph), ids, pairs)
+    nominal = RouteServer.load(export.graph)
+    trees = {s: nominal.tree(ids[s]) for s in stops}
+    pairs = [(s, g) for s in stops for g in stops if s != g and ids[g] in trees[s]]
+    base = _routes(nominal, ids, pairs)
     rows = []
     prev: dict[tuple[str, str], list[int]] | None = None
     changes = 0
