@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,6 +28,20 @@ def small_dataset(small_raw: Path) -> DataPaths:
     """The six traces ingested and processed through viterbi and traversals."""
     dp = DataPaths(small_raw.parent)
     process_traces(dp, sorted(small_raw.glob("*.mcap")), Settings(), jobs=1, progress=False)
+    return dp
+
+
+@pytest.fixture(scope="session")
+def live_dataset(small_dataset: DataPaths, tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """The six traces (for their stored world) and the lobby events, trained: a week whose
+    trees split on the time of day (the nav2 windows tests)."""
+    from pipeline.stages.train import train_all
+    from tests import lobby_events as le
+
+    root = tmp_path_factory.mktemp("live") / "lobby"
+    shutil.copytree(small_dataset.root, root, ignore=shutil.ignore_patterns("raw"))
+    dp = le.write_dataset(root)
+    train_all(dp)
     return dp
 
 

@@ -60,7 +60,7 @@ def test_requests_round_trip_through_cdr() -> None:
 @pytest.mark.parametrize("bad", [65536, -1, 70000, 2**30, True, 3.0])
 def test_ids_outside_uint16_are_refused_before_encoding(bad: object) -> None:
     for where in ("closed_edges", "opened_edges"):
-        req = {"closed_edges": [], "opened_edges": [], "adjust_edges": []}
+        req: dict[str, Any] = {"closed_edges": [], "opened_edges": [], "adjust_edges": []}
         req[where] = [bad]
         with pytest.raises(Nav2ExportError, match=f"{where} edge id .* outside 0..65535"):
             encode_request(req)

@@ -19,7 +19,7 @@ from pipeline.interfaces.nav2 import Nav2ExportError
 from pipeline.interfaces.nav2_srv import decode_request, encode_request
 from pipeline.interfaces.nav2_windows import export_windows, window_graph
 from pipeline.model import clock
-from pipeline.model.costs import CostLookup
+from pipeline.model.costs import CostLookup, Situation
 from pipeline.model.site import parse_graph, site_world
 
 WEEK = ["--from", "2024-03-04T00:00", "--to", "2024-03-11T00:00"]
@@ -33,7 +33,7 @@ def run_windows(dp: DataPaths, out: Path, *extra: str) -> tuple[dict[str, Any], 
     return graph, doc
 
 
-def static_export(dp: DataPaths, when: str, out: Path) -> dict[int, float]:
+def static_export(dp: DataPaths, when: str, out: Path) -> dict[tuple[int, str], float]:
     """Edge costs of `sitcost nav2 --when`, keyed by the windows graph's ids (via arc, direction)."""
     assert main(["--data", str(dp.root), "nav2", "--when", when, "--out", str(out)]) == 0
     feats = orjson.loads(out.read_bytes())["features"]
@@ -127,14 +127,12 @@ def test_nominal_plus_adjustment_is_the_static_export(
         if k % 100 == 0:
             want = static_export(live_dataset, when.isoformat(), tmp_path / "static.geojson")
         else:
-            from pipeline.model.costs import Situation
-
             weights = lookup.weights(Situation(when, 35.0), sorted(world.arcs)).weights
             g = window_graph(world, weights, 35.0)
             want = {
                 key[f["properties"]["id"]]: f["properties"]["cost"]
                 for f in g["features"]
-                if f["properties"]["id"] in key
+                if f["geometry"]["type"] == "LineString"
             }
         for e, (arc, direction) in key.items():
             got = nominal[e]["metadata"]["abs_time_taken"] + adj.get(e, 0.0)

@@ -31,6 +31,7 @@ def test_adjustments_add_to_the_time_and_persist_until_overwritten() -> None:
     server = lobby_server()
     e = server.edges[0]
     base = server.score(e)
+    assert base is not None
     assert base == pytest.approx(e.metadata["abs_time_taken"], rel=1e-6)
     server.adjust(
         {"closed_edges": [], "opened_edges": [], "adjust_edges": [{"edgeid": e.id, "cost": 7.5}]}
