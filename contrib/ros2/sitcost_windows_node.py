@@ -26,7 +26,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 sys.path.insert(0, str(Path(__file__).parent))
-from sitcost_schedule import Schedule  # noqa: E402
+from sitcost_schedule import Schedule
 
 
 def to_msg(request: dict[str, Any]) -> DynamicEdges.Request:

@@ -101,7 +101,7 @@ def encode_request(req: dict[str, Any], where: str = "request") -> bytes:
 
 def decode_request(raw: bytes) -> dict[str, Any]:
     """CDR bytes back to the JSON form (costs as float32 values widened to float)."""
-    msg = typestore().deserialize_cdr(raw, REQUEST)
+    msg: Any = typestore().deserialize_cdr(raw, REQUEST)
     return {
         "closed_edges": [int(e) for e in msg.closed_edges],
         "opened_edges": [int(e) for e in msg.opened_edges],
