@@ -8,7 +8,7 @@ DynamicEdgesScorer). ``DIR/windows.json`` cuts [T0, T1) where the lookup's answe
 (:mod:`pipeline.model.windows`); each window carries one complete nav2_msgs/srv/DynamicEdges
 request: every edge that any window adjusts is listed, with adjustment = the learned expected
 seconds that ``sitcost nav2 --when T`` exports for any T in the window, minus the nominal time
-(0.0 where they agree). Adjustments persist in the route server until overwritten, so a complete
+(0.0 where they agree), in seconds rounded to the microsecond. Adjustments persist in the route server until overwritten, so a complete
 request gives the same costs whatever window was sent before.
 
 Ids: an imported site keeps its own node and edge ids. Another world's ids, which the static
@@ -27,7 +27,9 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
-from pipeline.core.atomic import write_json
+import orjson
+
+from pipeline.core.atomic import write_atomic, write_json
 from pipeline.interfaces.nav2 import (
     EDGE_BASE,
     Nav2ExportError,
@@ -168,7 +170,7 @@ def export_windows(
         req: dict[str, Any] = {
             "closed_edges": [],
             "opened_edges": [],
-            "adjust_edges": [{"edgeid": e, "cost": a[e]} for e in ever],
+            "adjust_edges": [{"edgeid": e, "cost": round(a[e], 6)} for e in ever],
         }
         check_request(req, f"window {i}")
         requests.append(req)
@@ -207,10 +209,12 @@ def windows_doc(world: World, export: LiveExport, speed_cm_s: float) -> dict[str
 
 
 def write_export(out: Path, world: World, export: LiveExport, speed_cm_s: float) -> None:
-    """Write ``out/graph.geojson`` and ``out/windows.json`` atomically (sorted keys)."""
+    """Write ``out/graph.geojson`` and ``out/windows.json`` atomically (sorted keys; the
+    windows without indentation: a week of a large site's requests is tens of MB indented)."""
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "graph.geojson", export.graph)
-    write_json(out / "windows.json", windows_doc(world, export, speed_cm_s))
+    doc = orjson.dumps(windows_doc(world, export, speed_cm_s), option=orjson.OPT_SORT_KEYS)
+    write_atomic(out / "windows.json", doc + b"\n")
 
 
 # ------------------------------------------------------------------------------- the command
