@@ -77,10 +77,10 @@ def bench(root: str, start: str | None, instants: int, seed: int) -> None:
             a["edgeid"] for a in r["adjust_edges"]
         ]
     doc = orjson.dumps(windows_doc(world, export, SPEED))
-    hours = sorted((w.end_ns - w.start_ns) / 3.6e12 for w in export.windows)
+    secs = sorted((w.end_ns - w.start_ns) / 1e9 for w in export.windows)
     print(
-        f"  windows per week: {n} (shortest {hours[0] * 3600:.0f} s, median "
-        f"{hours[len(hours) // 2]:.2f} h, longest {hours[-1]:.1f} h)"
+        f"  windows per week: {n} (shortest {secs[0]:.0f} s, median {secs[len(secs) // 2]:.0f} s, "
+        f"longest {secs[-1] / 3600:.1f} h; {sum(s < 60 for s in secs)} shorter than a minute)"
     )
     print(
         f"  request: {len(export.requests[0]['adjust_edges'])} adjusted edges of "
@@ -106,13 +106,7 @@ def bench(root: str, start: str | None, instants: int, seed: int) -> None:
         f"(max {p['max_s_lost']:.2f} s), {p['mean_s_lost_per_task']:.3f} s per task"
     )
     r = routes_by_window(world, export)
-    moving = [w for w in r["windows"] if w["changed"]]
-    best = max(r["windows"], key=lambda w: w["saved_s_per_task"])
-    print(
-        f"  routes by window: {r['tasks']} tasks, {r['route_changes']} route changes in "
-        f"{len(moving)} windows; best window {best['start'][:16]} saves "
-        f"{best['saved_s_per_task']:.2f} s per task over the nominal routes"
-    )
+    print(f"  routes by window: {r['summary']}")
 
 
 def main() -> int:

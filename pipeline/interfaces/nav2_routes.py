@@ -209,4 +209,27 @@ def routes_by_window(world: World, export: LiveExport) -> dict[str, Any]:
             }
         )
         prev = got
-    return {"tasks": len(pairs), "route_changes": changes, "windows": rows}
+    return {
+        "tasks": len(pairs),
+        "route_changes": changes,
+        "summary": _summary(len(pairs), changes, rows),
+        "windows": rows,
+    }
+
+
+def _summary(tasks: int, changes: int, rows: list[dict[str, Any]]) -> str:
+    """One plain sentence for the report: what the windows change, or that they change none."""
+    if not tasks:
+        return "No task joins two of the site's stops: no routes to compare."
+    if changes == 0 and all(r["off_nominal"] == 0 for r in rows):
+        return (
+            f"No route ever changes: over {len(rows)} windows, all {tasks} tasks keep their "
+            "nominal routes; the learned costs change the expected times, not the routes."
+        )
+    best = max(rows, key=lambda r: r["saved_s_per_task"])
+    moving = sum(bool(r["changed"]) for r in rows)
+    return (
+        f"{changes} route changes in {moving} of {len(rows)} windows over {tasks} tasks; "
+        f"the window from {best['start'][:16]} saves the most, "
+        f"{best['saved_s_per_task']:.2f} s per task against the nominal routes."
+    )

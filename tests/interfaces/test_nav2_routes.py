@@ -50,6 +50,7 @@ def test_routes_change_at_lunch_and_each_window_is_worth_its_seconds(
     assert 0 < got["tasks"] <= n * (n - 1) and len(got["windows"]) == len(export.windows)
     assert got["route_changes"] == sum(len(w["changed"]) for w in got["windows"]) > 0
     assert got["windows"][0]["changed"] == []
+    assert f"{got['route_changes']} route changes" in got["summary"]
     for w in got["windows"]:
         assert w["saved_s_per_task"] >= -1e-6  # a window's routes are its own costs' best
         assert (w["off_nominal"] == 0) == (w["saved_s_per_task"] == 0.0)
@@ -63,3 +64,4 @@ def test_where_no_route_changes_it_says_so(live_dataset: DataPaths) -> None:
     got = routes_by_window(site((7, 8, 9)), export)
     assert got["tasks"] > 0 and got["route_changes"] == 0
     assert all(w["saved_s_per_task"] == 0.0 for w in got["windows"])
+    assert got["summary"].startswith("No route ever changes")
