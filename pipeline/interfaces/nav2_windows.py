@@ -118,7 +118,7 @@ def edge_costs(graph: dict[str, Any]) -> dict[int, float]:
     }
 
 
-def _edge_arcs(world: World, graph: dict[str, Any]) -> dict[int, list[int]]:
+def _edge_arcs(graph: dict[str, Any]) -> dict[int, list[int]]:
     """Edge id -> the arcs whose times its cost sums (``metadata.arc``, or ``arcs`` for an
     edge over a chain of arcs)."""
     out = {}
@@ -155,7 +155,7 @@ def export_windows(
     nominal = edge_costs(graph)
     _check_ids(world, nominal)
     wins = windows(lookup, sorted(world.arcs), world.timezone, t0_ns, t1_ns, speed_cm_s)
-    chains = _edge_arcs(world, graph)
+    chains = _edge_arcs(graph)
     adjust = []
     for w in wins:
         # the export's cost of each edge (route_graph_geojson), without building its graph
