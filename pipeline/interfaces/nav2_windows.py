@@ -249,10 +249,22 @@ def register(nav2: argparse.ArgumentParser) -> None:
         "constant learned costs in [--from, --to)).",
     )
     s.add_argument(
-        "--from", dest="start", required=True, type=when_arg, help="local time, ISO 8601"
+        "--from",
+        dest="start",
+        metavar="T0",
+        required=True,
+        type=when_arg,
+        help="first instant, the site's local time, ISO 8601 (2024-03-04T00:00)",
     )
-    s.add_argument("--to", dest="end", required=True, type=when_arg, help="local time, ISO 8601")
-    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument(
+        "--to",
+        dest="end",
+        metavar="T1",
+        required=True,
+        type=when_arg,
+        help="end (excluded), the site's local time, ISO 8601",
+    )
+    s.add_argument("--out", metavar="DIR", required=True, help="output folder")
     s.add_argument("--speed", type=finite_positive, default=35.0, help="commanded speed, cm/s (35)")
     s.add_argument("--frame", default="map", help="frame of the node coordinates (map)")
     s.add_argument("--world", help="which world, if the dataset has several")
