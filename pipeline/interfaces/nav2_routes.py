@@ -151,22 +151,30 @@ def _routes(
     return out
 
 
-def _priced(server: RouteServer, edge_ids: list[int]) -> float:
-    by_id = {e.id: e for e in server.edges}
-    return sum(server.score(by_id[e]) or 0.0 for e in edge_ids)
+def _scores(server: RouteServer) -> dict[int, float]:
+    """Edge id -> the server's cost of it (an invalid edge: infinite)."""
+    out = {}
+    for e in server.edges:
+        c = server.score(e)
+        out[e.id] = float("inf") if c is None else c
+    return out
+
+
+def _priced(scores: dict[int, float], edge_ids: list[int]) -> float:
+    return sum(scores[e] for e in edge_ids)
 
 
 def _worse(
-    server: RouteServer,
+    scores: dict[int, float],
     old: dict[tuple[str, str], list[int]],
     new: dict[tuple[str, str], list[int]],
     cost: dict[tuple[str, str], float],
 ) -> list[tuple[str, str]]:
-    """Tasks whose ``old`` route costs more than their ``new`` one (``cost``) on ``server``."""
+    """Tasks whose ``old`` route costs more than their ``new`` one (``cost``) at ``scores``."""
     return [
         p
         for p in new
-        if old[p] != new[p] and _priced(server, old[p]) - cost[p] > SAME_COST * cost[p]
+        if old[p] != new[p] and _priced(scores, old[p]) - cost[p] > SAME_COST * cost[p]
     ]
 
 
@@ -177,7 +185,9 @@ def routes_by_window(world: World, export: LiveExport) -> dict[str, Any]:
     route of the window before now costs more than their new route (a route swapped for one of
     equal cost is no change); ``off_nominal``, the tasks not on their nominal route (every
     weight 1); ``saved_s``, seconds per task the window's routes save against the nominal
-    routes, both priced with the window's costs. ``route_changes`` = 0 says that no route
+    routes, both priced with the window's costs; ``saved_vs_previous_s_per_task``, what the
+    window's request is worth over keeping the previous window's costs (its routes priced with
+    this window's costs). ``route_changes`` = 0 says that no route
     ever changes: the learned costs then change the expected times, never the routes.
     """
     ids = _node_index(export.graph)
@@ -192,11 +202,12 @@ def routes_by_window(world: World, export: LiveExport) -> dict[str, Any]:
     for i, w in enumerate(export.windows):
         server = _server(export, i)
         got = _routes(server, ids, pairs)
-        cost = {p: _priced(server, got[p]) for p in pairs}
-
-        changed = [] if prev is None else _worse(server, prev, got, cost)
-        off = _worse(server, base, got, cost)
-        saved = sum(_priced(server, base[p]) - cost[p] for p in off)
+        scores = _scores(server)
+        cost = {p: _priced(scores, got[p]) for p in pairs}
+        changed = [] if prev is None else _worse(scores, prev, got, cost)
+        off = _worse(scores, base, got, cost)
+        saved = sum(_priced(scores, base[p]) - cost[p] for p in off)
+        kept = 0.0 if prev is None else sum(_priced(scores, prev[p]) - cost[p] for p in changed)
         changes += len(changed)
         rows.append(
             {
@@ -206,6 +217,7 @@ def routes_by_window(world: World, export: LiveExport) -> dict[str, Any]:
                 "changed": [f"{s}->{g}" for s, g in changed],
                 "off_nominal": len(off),
                 "saved_s_per_task": saved / len(pairs) if pairs else 0.0,
+                "saved_vs_previous_s_per_task": kept / len(pairs) if pairs else 0.0,
             }
         )
         prev = got

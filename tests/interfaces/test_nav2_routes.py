@@ -54,6 +54,7 @@ def test_routes_change_at_lunch_and_each_window_is_worth_its_seconds(
     for w in got["windows"]:
         assert w["saved_s_per_task"] >= -1e-6  # a window's routes are its own costs' best
         assert (w["off_nominal"] == 0) == (w["saved_s_per_task"] == 0.0)
+        assert (w["saved_vs_previous_s_per_task"] > 0) == bool(w["changed"])
     lunch = [w for w in got["windows"] if w["changed"] and 11 <= int(w["start"][11:13]) <= 13]
     assert lunch  # the lobby's crowd moves some routes around it
 
