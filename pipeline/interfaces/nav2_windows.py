@@ -167,6 +167,9 @@ def export_windows(
     ever = sorted({e for a in adjust for e, v in a.items() if v != 0.0})
     requests = []
     for i, a in enumerate(adjust):
+        low = min(a, key=lambda e: nominal[e] + a[e], default=None)
+        if low is not None and nominal[low] + a[low] <= 0:
+            raise Nav2ExportError(f"window {i}: edge {low}'s learned time is not positive")
         req: dict[str, Any] = {
             "closed_edges": [],
             "opened_edges": [],
