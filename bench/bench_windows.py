@@ -98,7 +98,8 @@ def bench(root: str, start: str | None, instants: int, seed: int) -> None:
     print(
         f"  {instants} random instants ({check_s:.1f} s): max relative error of nominal + "
         f"adjustment vs export {got['max_rel_error']:.2e}; replay route = our planner's "
-        f"{got['same_route']:.4f} (equal cost {got['same_cost']:.4f})"
+        f"{got['same_route']:.4f} (equal cost {got['same_cost']:.4f}, largest gap where "
+        f"they differ {got['max_gap_s']:.2e} s)"
     )
     print(
         f"  prior-arc pricing routes otherwise: {p['tasks_routed_otherwise']} of {instants} "

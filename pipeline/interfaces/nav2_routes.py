@@ -84,7 +84,8 @@ def check_instants(
 
     ``max_rel_error``: the largest |nominal + adjustment - export| / export over all edges and
     instants; ``same_route``: share of tasks whose replayed route is our export-priced planner's
-    (``same_cost``: or a tie of equal cost); ``prior_arc``: tasks where the planner with its
+    (``same_cost``: or a tie of equal cost; ``max_gap_s``: the largest difference in our
+    planner's seconds between a replayed route and its own where they differ); ``prior_arc``: tasks where the planner with its
     full pricing (goal known, prior arc of each arc) routes otherwise, and the seconds the
     replay's route costs under that pricing.
     """
@@ -95,7 +96,7 @@ def check_instants(
     ids = _node_index(export.graph)
     plain = ExportPricedPlanner(world, lookup, speed_cm_s)
     full = Planner(world, lookup, speed_cm_s)
-    worst, same, tie, differ, lost = 0.0, 0, 0, 0, []
+    worst, same, tie, differ, lost, tie_gap = 0.0, 0, 0, 0, [], 0.0
     for t in sorted(int(x) for x in rng.integers(t0, t1, size=n)):
         i = bisect.bisect_right(starts, t) - 1
         when = clock.local_datetime(t, world.timezone)
@@ -112,10 +113,10 @@ def check_instants(
         ours = plain.plan(start, goal, when, prior_arc=None)
         if replay == ours.arcs:
             same += 1
-        elif abs(plain.route_cost(replay, when, goal, None) - ours.expected_s) <= (
-            SAME_COST * ours.expected_s
-        ):
-            tie += 1
+        else:
+            gap = abs(plain.route_cost(replay, when, goal, None) - ours.expected_s)
+            tie_gap = max(tie_gap, gap)
+            tie += gap <= SAME_COST * ours.expected_s
         best = full.plan(start, goal, when)
         if best.arcs != replay:
             cost = full.route_cost(replay, when, goal) - best.expected_s
@@ -127,6 +128,7 @@ def check_instants(
         "max_rel_error": worst,
         "same_route": same / n,
         "same_cost": (same + tie) / n,
+        "max_gap_s": tie_gap,
         "prior_arc": {
             "tasks_routed_otherwise": differ,
             "share": differ / n,
