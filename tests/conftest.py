@@ -35,13 +35,13 @@ def small_dataset(small_raw: Path) -> DataPaths:
 def live_dataset(small_dataset: DataPaths, tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
     """The six traces (for their stored world) and the lobby events, trained: a week whose
     trees split on the time of day (the nav2 windows tests)."""
-    from pipeline.stages.train import train_all
+    from pipeline.wiring.shells import train_stage
     from tests import lobby_events as le
 
     root = tmp_path_factory.mktemp("live") / "lobby"
     shutil.copytree(small_dataset.root, root, ignore=shutil.ignore_patterns("raw"))
     dp = le.write_dataset(root)
-    train_all(dp)
+    train_stage(dp)
     return dp
 
 

@@ -12,9 +12,9 @@ import pytest
 
 from pipeline.core.errors import UsageError
 from pipeline.model import clock
-from pipeline.model.costs import CostLookup, Situation
+from pipeline.model.costs import CostLookup, Situation, TrainingSettings
 from pipeline.model.windows import change_candidates, offset_changes, windows
-from pipeline.stages import train
+from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
 
 NY = "America/New_York"
@@ -24,7 +24,7 @@ S = 1_000_000_000
 @pytest.fixture(scope="module")
 def lookup(tmp_path_factory: pytest.TempPathFactory) -> CostLookup:
     dp = le.write_dataset(tmp_path_factory.mktemp("lobby"))
-    train.train_all(dp, min_events=25, seed=0)
+    train_stage(dp, TrainingSettings(min_events=25, seed=0))
     return CostLookup.load(dp.costs)
 
 
