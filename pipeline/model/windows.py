@@ -41,11 +41,14 @@ class Window:
 
 
 def _ct_bounds(lookup: CostLookup) -> list[int]:
-    """Whole seconds of the day at which some leaf's ``ct_s`` test ``lo < x <= hi`` flips."""
+    """Whole seconds of the day at which some leaf's ``ct_s`` test ``lo < x <= hi`` flips.
+
+    The lookup clamps x to the arc's training range first; that moves x only where it stays
+    on one side of every bound inside the range, so the range's ends flip nothing.
+    """
     t = lookup.table
     vals = np.concatenate(
         [t[c].drop_nulls().to_numpy().astype(np.float64) for c in ("ct_s_lo", "ct_s_hi")]
-        + [t[c].to_numpy().astype(np.float64) for c in ("ct_s_min", "ct_s_max")]
     )
     secs = {math.floor(v) + 1 for v in vals if math.isfinite(v)}  # first integer x > v
     return sorted(s for s in secs if 0 < s < _DAY_S)
