@@ -120,12 +120,12 @@ def edge_costs(graph: dict[str, Any]) -> dict[int, float]:
 
 def _edge_arcs(graph: dict[str, Any]) -> dict[int, list[int]]:
     """Edge id -> the arcs whose times its cost sums (``metadata.arc``, or ``arcs`` for an
-    edge over a chain of arcs)."""
+    edge over a chain of arcs; none for an edge the site import set aside, of cost 0)."""
     out = {}
     for f in _edge_features(graph):
         meta = f["properties"]["metadata"]
         got = meta.get("arcs", meta.get("arc"))
-        arcs = [int(a) for a in got] if isinstance(got, list) else [int(got)]
+        arcs = [] if got is None else [int(a) for a in got] if isinstance(got, list) else [got]
         out[int(f["properties"]["id"])] = arcs
     return out
 
@@ -167,7 +167,7 @@ def export_windows(
     ever = sorted({e for a in adjust for e, v in a.items() if v != 0.0})
     requests = []
     for i, a in enumerate(adjust):
-        low = min(a, key=lambda e: nominal[e] + a[e], default=None)
+        low = min((e for e in a if chains[e]), key=lambda e: nominal[e] + a[e], default=None)
         if low is not None and nominal[low] + a[low] <= 0:
             raise Nav2ExportError(f"window {i}: edge {low}'s learned time is not positive")
         req: dict[str, Any] = {

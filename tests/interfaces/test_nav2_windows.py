@@ -140,7 +140,8 @@ def test_nominal_plus_adjustment_is_the_static_export(
     assert worst <= 1e-3
 
 
-def site(ids: tuple[int, int, int]) -> Any:
+def site(ids: tuple[int, ...]) -> Any:
+    """A three-node site with edges 1->2, 2->1, 3->1 (and a self-loop 2->2 if a fourth id)."""
     feats = [
         {
             "type": "Feature",
@@ -154,7 +155,7 @@ def site(ids: tuple[int, int, int]) -> Any:
             "properties": {"id": i, "startid": s, "endid": e},
             "geometry": {"type": "MultiLineString", "coordinates": []},
         }
-        for i, (s, e) in zip(ids, ((1, 2), (2, 1), (3, 1)), strict=True)
+        for i, (s, e) in zip(ids, ((1, 2), (2, 1), (3, 1), (2, 2)), strict=False)
     ]
     text = orjson.dumps({"type": "FeatureCollection", "features": feats})
     return site_world(parse_graph(text, "g.geojson"), name="g").world
@@ -166,6 +167,9 @@ def test_a_site_keeps_its_own_ids_and_big_ones_are_refused(live_dataset: DataPat
     small = export_windows(site((7, 8, 9)), lookup, t0, t0 + 86400 * 10**9, 30.0)
     assert set(small.nominal) == {7, 8, 9}
     assert all(r["adjust_edges"] == [] for r in small.requests)  # no tree for its arcs
+    loop = export_windows(site((7, 8, 9, 11)), lookup, t0, t0 + 86400 * 10**9, 30.0)
+    assert set(loop.nominal) == {7, 8, 9, 11} and loop.nominal[11] == 0.0  # set aside
+    assert all(r["adjust_edges"] == [] for r in loop.requests)
     with pytest.raises(Nav2ExportError, match=r"1 edge ids above 65535 \(70000\).*uint16"):
         export_windows(site((7, 8, 70000)), lookup, t0, t0 + 86400 * 10**9, 30.0)
 

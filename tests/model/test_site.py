@@ -560,7 +560,10 @@ def _hostile_cases(d: Path) -> list[tuple[list[str], str]]:
             [ok, "--map", str(d / "100mb.yaml")],
             "the map image is 104857600 bytes, over limits.max_map",
         ),
-        ([ok, "--extra", str(d / "100mb-extra.yaml")], "104857600 bytes, over the limit of 1048576"),
+        (
+            [ok, "--extra", str(d / "100mb-extra.yaml")],
+            "104857600 bytes, over the limit of 1048576",
+        ),
         ([ok, "--extra", str(d / "bomb.yaml")], "bomb.yaml: YAML aliases are not allowed"),
         ([ok, "--map", str(d / "deep.yaml")], "deep.yaml: nested deeper than 32 levels"),
     ]
