@@ -227,13 +227,15 @@ def cmd_windows(args: argparse.Namespace) -> int:
 
     dp = paths.DataPaths(Path(args.data))
     world = dataset_world(dp, args.world)
-    t0 = clock.utc_ns(args.start, world.timezone)
-    t1 = clock.utc_ns(args.end, world.timezone)
+    from pipeline.interfaces.args import site_time
+
+    start, end = (site_time(t, world.timezone) for t in (args.start, args.end))
+    t0, t1 = clock.utc_ns(start, world.timezone), clock.utc_ns(end, world.timezone)
     export = export_windows(world, CostLookup.load(dp.costs), t0, t1, args.speed, args.frame)
     write_export(Path(args.out), world, export, args.speed)
     n = len(export.requests[0]["adjust_edges"]) if export.requests else 0
     print(
-        f"wrote {args.out}: {len(export.windows)} windows from {args.start} to {args.end} "
+        f"wrote {args.out}: {len(export.windows)} windows from {start} to {end} "
         f"({world.timezone}), {n} edges adjusted in each request, {len(export.nominal)} edges"
     )
     return 0
@@ -257,7 +259,8 @@ def register(nav2: argparse.ArgumentParser) -> None:
         metavar="T0",
         required=True,
         type=when_arg,
-        help="first instant, the site's local time, ISO 8601 (2024-03-04T00:00)",
+        help="first instant, the site's local time, ISO 8601 (2024-03-04T00:00; with a UTC "
+        "offset it is converted)",
     )
     s.add_argument(
         "--to",
