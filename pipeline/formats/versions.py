@@ -26,7 +26,9 @@ __all__ = [
     "table_files",
 ]
 
-TABLES = ("traces", "steps", "beliefs", "truth", "viterbi", "events", "recoveries", "rejects")
+TABLES = (
+    "traces", "steps", "beliefs", "truth", "viterbi", "events", "health", "recoveries", "rejects",
+)  # fmt: skip
 FORMAT = 1
 
 
