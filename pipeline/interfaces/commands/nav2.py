@@ -6,13 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.core.errors import SitcostError
-from pipeline.interfaces.args import site_time
+from pipeline.core.errors import SitcostError, UsageError
+from pipeline.interfaces.args import site_time, when_arg
 from pipeline.interfaces.commands.base import (
+    WHEN_HELP,
     Subparsers,
     command,
     data_paths,
-    situation_options,
     speed_option,
     task_options,
     world_option,
@@ -22,14 +22,21 @@ __all__ = ["register"]
 
 
 def _nav2_options(p: argparse.ArgumentParser) -> None:
-    situation_options(p)
-    p.add_argument("--out", required=True, help="output .geojson")
+    # --when and --out are checked in _run_nav2: `nav2 windows` takes a range instead
+    p.add_argument("--when", type=when_arg, help=f"{WHEN_HELP} (required)")
+    speed_option(p)
+    task_options(p)
+    world_option(p)
+    p.add_argument("--out", help="output .geojson (required)")
     p.add_argument("--frame", default="map", help="frame of the node coordinates (map)")
     p.add_argument(
         "--overridable",
         action="store_true",
         help="let Nav2's edge scorer plugins re-score edges (default: use the file's cost)",
     )
+    from pipeline.interfaces.nav2_windows import register as register_windows
+
+    register_windows(p)
 
 
 def _run_nav2(args: argparse.Namespace) -> int:
@@ -37,6 +44,9 @@ def _run_nav2(args: argparse.Namespace) -> int:
     from pipeline.interfaces.nav2 import route_graph_geojson, write_route_graph
     from pipeline.model.costs import CostLookup, Situation
 
+    missing = [o for o, v in (("--when", args.when), ("--out", args.out)) if v is None]
+    if missing:
+        raise UsageError(f"nav2: {' and '.join(missing)} required (or: sitcost nav2 windows)")
     dp = data_paths(args)
     world = dataset_world(dp, args.world)
     s = Situation(site_time(args.when, world.timezone), args.speed, args.prior_arc, args.goal)
