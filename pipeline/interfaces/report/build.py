@@ -41,6 +41,7 @@ from pipeline.interfaces.report.pages.recovery import recovery_page
 from pipeline.interfaces.report.pages.routes import routes_page
 from pipeline.interfaces.report.pages.traces import page_name, trace_page, traces_page
 from pipeline.interfaces.report.pages.weights import weights_page
+from pipeline.interfaces.report.pages.windows import windows_page
 
 
 def build_report(
@@ -99,6 +100,7 @@ def _write_pages(
         "weights.html": weights_page(ctx),
         "arcs.html": arcs_page(ctx, run(ctx.con, "report_arcs"), trees),
         "benefit.html": benefit_page(lrn, lrn_why, learning),
+        "windows.html": windows_page(ctx),
         "grid.html": grid_page(grd, grd_why, grid),
     }
     for i, (arc, doc) in enumerate(trees.items()):

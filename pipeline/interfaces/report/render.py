@@ -53,6 +53,7 @@ NAV = (
     ("weights.html", "Training weights"),
     ("arcs.html", "Arcs"),
     ("benefit.html", "Planning benefit"),
+    ("windows.html", "Routes by window"),
     ("grid.html", "Grid testbed"),
     ("traces.html", "Trace viewer"),
 )

@@ -41,6 +41,7 @@ PAGES = (
     "weights.html",
     "arcs.html",
     "benefit.html",
+    "windows.html",
     "grid.html",
     "traces.html",
 )
@@ -58,6 +59,33 @@ def test_every_page_is_written_with_an_arc_page_per_tree(
     assert set(PAGES) <= names
     trees = {p.name.replace(".json", ".html") for p in trained_small.trees.glob("arc-*.json")}
     assert trees and {n for n in names if n.startswith("arc-")} == trees
+
+
+def test_routes_by_window_page_is_the_week_that_nav2_windows_writes(
+    report_dir: Path, trained_small: DataPaths, tmp_path: Path
+) -> None:
+    page = (report_dir / "windows.html").read_text()
+    found = re.search(r"The week from \w{3} (\d{4}-\d{2}-\d{2}) .*?: (\d+) windows", page)
+    assert found, page
+    day, n = date.fromisoformat(found[1]), int(found[2])
+    end = day.toordinal() + 7
+    out = tmp_path / "live"
+    subprocess.run(
+        [sys.executable, "-m", "pipeline.interfaces.cli", "--data", str(trained_small.root),
+         "nav2", "windows", "--from", f"{day}T00:00", "--to", f"{date.fromordinal(end)}T00:00",
+         "--speed", str(_page_speed(report_dir)), "--out", str(out)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    assert len(orjson.loads((out / "windows.json").read_bytes())["windows"]) == n > 1
+    assert "route changes in" in page or "No route ever changes" in page
+
+
+def _page_speed(report_dir: Path) -> float:
+    """The mean commanded speed the report prices at (the overview's table)."""
+    index = (report_dir / "index.html").read_text()
+    cell = re.search(r"mean commanded speed, cm/s</td><td[^>]*>([0-9.]+)<", index)
+    assert cell, "the overview names the speed"
+    return float(cell[1])
 
 
 def test_links_resolve_and_nothing_leaves_the_folder(report_dir: Path) -> None:

@@ -12,6 +12,7 @@ from pipeline.interfaces.report.pages.recovery import recovery_page
 from pipeline.interfaces.report.pages.routes import routes_page
 from pipeline.interfaces.report.pages.traces import trace_page, traces_page
 from pipeline.interfaces.report.pages.weights import weights_page
+from pipeline.interfaces.report.pages.windows import windows_page
 
 __all__ = [
     "arc_page",
@@ -27,4 +28,5 @@ __all__ = [
     "trace_page",
     "traces_page",
     "weights_page",
+    "windows_page",
 ]

@@ -49,6 +49,11 @@ def index_page(ctx: Context, worlds: pl.DataFrame, extra: dict[str, str]) -> str
             "Planning benefit",
             "seconds saved per task against default costs, and the learning curve",
         ),
+        (
+            "windows.html",
+            "Routes by window",
+            "a week of the Nav2 route server's cost windows: which routes change when",
+        ),
         ("grid.html", "Grid testbed", "A*, SA*, our planners and the study's rows, per K"),
         (
             "traces.html",
