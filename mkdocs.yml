@@ -38,3 +38,31 @@ validation:
   omitted_files: warn
   absolute_links: warn
   unrecognized_links: warn
+nav:
+  - Home: index.md
+  - Guides:
+      - The pipeline and its tables: pipeline.md
+      - Datasets: datasets.md
+      - Bags: bags.md
+      - Sites: sites.md
+      - Recovery: recovery.md
+      - Recovery evaluation: recovery-evaluation.md
+      - Live costs for Nav2: nav2-live-costs.md
+      - Learning: learning.md
+      - The command line and SQL: cli.md
+      - Reports: reports.md
+      - Dask cluster: cluster.md
+      - Grid testbed: grid.md
+      - Hostile input: hostile-input.md
+  - Architecture: architecture.md
+  - Results: results.md
+  - Changelog: changelog.md
+  - API reference:
+      - pipeline.core: api/core.md
+      - pipeline.model: api/model.md
+      - pipeline.formats: api/formats.md
+      - pipeline.stages: api/stages.md
+      - pipeline.wiring: api/wiring.md
+      - pipeline.studies: api/studies.md
+      - pipeline.grid: api/grid.md
+      - pipeline.interfaces: api/interfaces.md
