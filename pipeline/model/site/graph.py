@@ -20,7 +20,7 @@ from typing import Any
 import orjson
 
 from pipeline.core.errors import SiteFileError
-from pipeline.model.site.limits import MAX_COORD_M, ImportLimits, too_large
+from pipeline.model.site.limits import MAX_COORD_M, ImportLimits, read_bounded
 
 UINT_MAX = 2**32 - 1  # nav2_route reads ids as C++ unsigned int
 
@@ -170,13 +170,5 @@ def parse_graph(text: str | bytes, path: str) -> RouteGraph:
 
 def read_graph(path: Path, limits: ImportLimits | None = None) -> RouteGraph:
     """Read and check a nav2_route GeoJSON graph file (its size checked before it is read)."""
-    limits = limits or ImportLimits()
-    try:
-        size = Path(path).stat().st_size
-        if size > limits.max_graph_bytes:
-            fact = f"the graph file is {size} bytes"
-            raise too_large(path, fact, "max_graph_bytes", limits.max_graph_bytes)
-        text = Path(path).read_bytes()
-    except OSError as exc:
-        raise SiteFileError(f"{path}: cannot read the graph ({exc.strerror})") from exc
+    text = read_bounded(path, "graph file", "max_graph_bytes", limits or ImportLimits())
     return parse_graph(text, str(path))

@@ -74,6 +74,19 @@ class ImportLimits:
         }
 
 
+def read_bounded(path: Path, what: str, limit: str, limits: ImportLimits) -> bytes:
+    """A site file's bytes, its size checked against ``limits.<limit>`` before it is read;
+    ``what`` names it in errors ("graph file", "map image")."""
+    bound = getattr(limits, limit)
+    try:
+        size = Path(path).stat().st_size
+        if size > bound:
+            raise too_large(path, f"the {what} is {size} bytes", limit, bound)
+        return Path(path).read_bytes()
+    except OSError as exc:
+        raise SiteFileError(f"{path}: cannot read the {what} ({exc.strerror})") from exc
+
+
 def too_large(path: object, fact: str, limit: str, value: float) -> SiteFileError:
     """The error of an input over a limit: the fact, the limit and how to raise it."""
     return SiteFileError(

@@ -18,7 +18,7 @@ import numpy as np
 
 from pipeline.core.errors import SiteFileError
 from pipeline.model.site.graph import RouteGraph
-from pipeline.model.site.limits import ImportLimits, finite, load_yaml, too_large
+from pipeline.model.site.limits import ImportLimits, finite, load_yaml, read_bounded, too_large
 from pipeline.model.world import Node, arc_cells
 
 SIDE_FROM_M, SIDE_TO_M = 0.25, 1.5  # a side is open if the map is free all this way out
@@ -121,14 +121,7 @@ def read_pgm(path: Path, limits: ImportLimits | None = None) -> np.ndarray:
     """A PGM image (P5 binary or P2 text) as a (rows, cols) array of values 0..maxval (uint8 for
     maxval < 256, else uint16)."""
     limits = limits or ImportLimits()
-    try:
-        size = Path(path).stat().st_size
-        if size > limits.max_map_bytes:
-            fact = f"the map image is {size} bytes"
-            raise too_large(path, fact, "max_map_bytes", limits.max_map_bytes)
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise SiteFileError(f"{path}: cannot read the map image ({exc.strerror})") from exc
+    data = read_bounded(path, "map image", "max_map_bytes", limits)
     tokens, pos = _header(data, path)
     magic = tokens[0]
     if magic not in (b"P5", b"P2"):
