@@ -58,3 +58,36 @@ def shared_mcaps(folder: str) -> list[Path]:
     if not files:
         pytest.skip(f"{root} not available")
     return files
+
+
+@pytest.fixture(scope="session")
+def s3_env() -> Iterator[dict[str, str]]:
+    """A real S3-compatible server (moto's server mode) on 127.0.0.1 for the whole session,
+    its endpoint and test credentials set in os.environ while it runs; stopped at the end."""
+    import os
+
+    from tests.s3server import ENV_KEYS, s3_server
+
+    with s3_server() as env:
+        saved = {k: os.environ.get(k) for k in ENV_KEYS}
+        os.environ.update(env)
+        try:
+            yield env
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+
+@pytest.fixture
+def s3_root(s3_env: dict[str, str], request: pytest.FixtureRequest) -> str:
+    """A new, empty bucket on the test server; returns ``s3://<bucket>/root``."""
+    import hashlib
+
+    from tests.s3server import make_bucket
+
+    bucket = "t-" + hashlib.sha256(request.node.nodeid.encode()).hexdigest()[:20]
+    make_bucket(s3_env, bucket)
+    return f"s3://{bucket}/root"
