@@ -39,7 +39,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import best_of, machine
+from common import best_of, load, machine
 
 from pipeline.core import tables
 from pipeline.core.manifest import Manifest, read_manifest, write_manifest
@@ -54,6 +54,7 @@ QUERIES = {
     "one-trace filter": "select count(*), avg(commanded_speed_cm_s) from steps where trace = $t",
     "beliefs aggregate": "select step % 10 as s, count(*), max(prob) from beliefs group by s",
 }
+ONE_TRACE = "syn-000123"
 
 
 def build(source: DataPaths, root: Path, n: int) -> DataPaths:
@@ -121,7 +122,7 @@ def timed_queries(con: duckdb.DuckDBPyConnection) -> dict[str, float]:
         con.sql(sql, params=params).fetchall()
 
     for name, sql in QUERIES.items():
-        params: dict[str, object] | None = {"t": "syn-000123"} if "$t" in sql else None
+        params: dict[str, object] | None = {"t": ONE_TRACE} if "$t" in sql else None
         out[name] = best_of(lambda s=sql, p=params: run(s, p))  # type: ignore[misc]
     training = db.sql_text("training_set")
     out["training query"] = best_of(
@@ -130,16 +131,17 @@ def timed_queries(con: duckdb.DuckDBPyConnection) -> dict[str, float]:
     return out
 
 
-def whole_process(root: Path, single: Path) -> dict[str, tuple[float, float]]:
-    """The events group-by as a user runs it, best of 5: (wall s, CPU s) of the whole
-    ``sitcost sql`` process and of a bare Python + DuckDB process over the single file."""
-    sql = QUERIES["events group-by"]
+def whole_process(root: Path, single: Path, name: str) -> dict[str, tuple[float, float]]:
+    """QUERIES[name] as a user runs it, best of 5: (wall s, CPU s) of the whole ``sitcost sql``
+    process and of a bare Python + DuckDB process over the single file of its table."""
+    sql = QUERIES[name].replace("$t", f"'{ONE_TRACE}'")
+    table = sql.split(" from ")[1].split()[0]
     sitcost = [str(Path(sys.executable).parent / "sitcost"), "--data", str(root), "sql", sql]
     bare = (
-        "import duckdb, sys; duckdb.sql(sys.argv[1].replace('from events', "
-        "'from read_parquet(' + repr(sys.argv[2]) + ')')).fetchall()"
+        "import duckdb, sys; duckdb.sql(sys.argv[1].replace(' from ' + sys.argv[2], "
+        "' from read_parquet(' + repr(sys.argv[3]) + ')')).fetchall()"
     )
-    plain = [sys.executable, "-c", bare, sql, str(single / "events.parquet")]
+    plain = [sys.executable, "-c", bare, sql, table, str(single / f"{table}.parquet")]
 
     def best(cmd: list[str]) -> tuple[float, float]:
         wall = cpu = float("inf")
@@ -227,13 +229,18 @@ def run_size(
         f"  {'open the SQL shell':18} single file {t_open_base:8.4f} s  compacted "
         f"{t_open:8.4f} s ({t_open / t_open_base:5.2f}x)"
     )
-    got = whole_process(root, single)
-    (w_cli, c_cli), (w_bare, c_bare) = got["sitcost"], got["bare"]
-    print(
-        f"  {'sitcost sql (whole process)':18} bare python+duckdb, single file "
-        f"{w_bare:.3f} s wall / {c_bare:.3f} s CPU  sitcost sql {w_cli:.3f} s wall / "
-        f"{c_cli:.3f} s CPU ({w_cli / w_bare:4.2f}x wall, {c_cli / c_bare:4.2f}x CPU)"
-    )
+    for name in ("events group-by", "one-trace filter"):
+        got = whole_process(root, single, name)
+        (w_cli, c_cli), (w_bare, c_bare) = got["sitcost"], got["bare"]
+        print(
+            f"  sitcost sql, {name} (whole process): bare python+duckdb, single file "
+            f"{w_bare:.3f} s wall / {c_bare:.3f} s CPU  sitcost sql {w_cli:.3f} s wall / "
+            f"{c_cli:.3f} s CPU ({w_cli / w_bare:4.2f}x wall, {c_cli / c_bare:4.2f}x CPU) "
+            f"[{load()}]"
+        )
+        if n >= 100_000 and name == "events group-by":
+            print(f"  target at {n} traces: sql group-by within 2x one file: ", end="")
+            print(verdict(w_cli / w_bare, c_cli / c_bare, 2).replace("time", "ratio"))
     if not no_make:
         make_timings(source, dp, n)
     c_size, c_files = disk(dp.compact)
@@ -252,16 +259,17 @@ def run_size(
 
 
 def make_timings(source: DataPaths, dp: DataPaths, n: int) -> None:
-    """``make process`` first, no-op, adding one trace and removing it again."""
+    """``make process`` first, no-op, adding one trace and removing it again; the compaction of
+    one changed trace alone."""
     root = dp.root
     (root / ".stamps" / "processed").unlink(missing_ok=True)  # make runs sitcost process
     fresh = not index_file(dp).exists()
-    t_first, c_first = make(root, "process")
+    t_first, c_first = make(root, "process", "JOBS=2")  # every trace checked: 2 processes
     t_noop, c_noop = min(make(root, "process") for _ in range(2))
     print(
         f"  make process: first {t_first:.1f} s wall / {c_first:.1f} s CPU "
         f"({'every manifest read, the processed index written' if fresh else 'from the index'})"
-        f", no-op {t_noop:.2f} s wall / {c_noop:.2f} s CPU"
+        f", no-op {t_noop:.2f} s wall / {c_noop:.2f} s CPU [{load()}]"
     )
     src = sorted(source.raw.glob("*.mcap"))[0]
     # a copy (a new file with its own mtime) whose id falls inside a full leaf: the leaf's
@@ -272,12 +280,41 @@ def make_timings(source: DataPaths, dp: DataPaths, n: int) -> None:
     assert new.stem in compact.traces(dp)
     print(
         f"  add one trace (make process: stages + compaction): {t_add:.1f} s wall / "
-        f"{c_add:.1f} s CPU"
+        f"{c_add:.1f} s CPU [{load()}]"
+    )
+    t_one, c_one = compact_one(dp, new.stem)
+    print(
+        f"  compaction of one changed trace (its leaf rewritten): {t_one:.2f} s wall / "
+        f"{c_one:.2f} s CPU [{load()}]"
     )
     new.unlink()  # and back to the dataset as built, for the next run
     t_rm, c_rm = make(root, "process")
     assert new.stem not in compact.traces(dp)
-    print(f"  remove it again (make process): {t_rm:.1f} s wall / {c_rm:.1f} s CPU")
+    print(f"  remove it again (make process): {t_rm:.1f} s wall / {c_rm:.1f} s CPU [{load()}]")
+    if n >= 100_000:
+        print(
+            f"  targets at {n} traces: no-op make <= 5 s: {verdict(t_noop, c_noop, 5)}; "
+            f"one new trace <= 10 s: {verdict(t_add, c_add, 10)}"
+        )
+
+
+def verdict(wall: float, cpu: float, limit: float) -> str:
+    """Whether a timing meets its limit, s: by wall time, or else by CPU time (a shared
+    machine's wall time also waits for a CPU)."""
+    if wall <= limit:
+        return "met"
+    return "met by CPU time (wall time waited)" if cpu <= limit else "MISSED"
+
+
+def compact_one(dp: DataPaths, trace: str) -> tuple[float, float]:
+    """Wall and CPU seconds (this process) of compacting the root after one trace's staging
+    changed: its dirty mark, as a stage's write leaves it, then compact.compact."""
+    tables.mark_dirty(dp.traces, trace)
+    c0, t0 = time.process_time(), time.perf_counter()
+    res = compact.compact(dp)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    assert res.changed == 1 and res.leaves_written >= 1, res
+    return wall, cpu
 
 
 def baseline_open(folder: Path) -> None:

@@ -25,6 +25,12 @@ def machine() -> str:
     )
 
 
+def load() -> str:
+    """The load average now (1, 5, 15 minutes), for a figure's line."""
+    a, b, c = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
+    return f"load {a:.2f} {b:.2f} {c:.2f}"
+
+
 def best_of(fn: Callable[[], object], repeat: int = 3) -> float:
     """The fastest of ``repeat`` wall-clock timings of fn(), s."""
     best = float("inf")
