@@ -82,17 +82,19 @@ _DUCKDB_TYPES = {
 }
 
 
-def _empty_view(con: duckdb.DuckDBPyConnection, table: str) -> None:
+def _empty_view(con: duckdb.DuckDBPyConnection, table: str, segment: bool = True) -> None:
     """A view of no rows with the columns of a compacted segment
-    (pipeline.formats.compact.segment_schema), made without Arrow."""
+    (pipeline.formats.compact.segment_schema), or with ``segment=False`` the declared columns
+    alone, made without Arrow."""
     declared = _declared_columns(table)
     cols = [f'null::{_DUCKDB_TYPES[t]} as "{c}"' for c, t in declared]
-    cols.append('null::varchar as "trace"')
-    cols += [  # the TIMESTAMP twins of the int64 *_ns columns (compact.utc_columns)
-        f'null::timestamptz_ns as "{c.removesuffix("_ns")}_utc"'
-        for c, t in declared
-        if c.endswith("_ns") and t == "int64"
-    ]
+    if segment:
+        cols.append('null::varchar as "trace"')
+        cols += [  # the TIMESTAMP twins of the int64 *_ns columns (compact.utc_columns)
+            f'null::timestamptz_ns as "{c.removesuffix("_ns")}_utc"'
+            for c, t in declared
+            if c.endswith("_ns") and t == "int64"
+        ]
     con.sql(f"select {', '.join(cols)} where false").create_view(table)
 
 
@@ -150,9 +152,7 @@ def lookup_fault(file: Path) -> str | None:
 
 def _costs_view(con: duckdb.DuckDBPyConnection, file: Path) -> None:
     if not file.is_file():
-        from pipeline.model.costs import leaf_schema
-
-        con.from_arrow(leaf_schema().empty_table()).create_view("costs")
+        _empty_view(con, "costs", segment=False)
         return
     rel, fault = _open_lookup(con, file)
     if rel is None:

@@ -55,7 +55,8 @@ def test_missing_folders_are_empty_views_of_the_declared_schema(tmp_path: Path) 
             "trace",
         ]
         assert rel.fetchall() == []
-    assert con.sql("select * from costs").columns == leaf_schema().names
+    arrow.from_arrow(leaf_schema().empty_table()).create_view("costs")
+    assert con.sql("describe costs").fetchall() == arrow.sql("describe costs").fetchall()
     assert db.query(
         DataPaths(tmp_path), "training_set", min_events=25, half_life_days=None
     ).is_empty()
