@@ -7,16 +7,18 @@ For each N it times, in the same run, on the compacted layer (db.connect), on th
 (only up to --staging-max traces: it opens every partition) and on the baseline (the same rows,
 one Parquet file per table):
 the events group-by, a one-trace filter, a beliefs aggregate, the training query, opening the
-SQL shell, and the events group-by as a user runs it: the whole ``sitcost sql`` process against a
-bare Python + DuckDB process over the single file (wall and CPU seconds: on a shared machine the
-wall time waits for a CPU); then ``make process`` once (it writes the processed index, or reads it), a no-op
-``make process``, adding one trace (``make process``: all stages and the compaction) and
-removing it again. Wall and CPU seconds (make and its children): on a shared machine the CPU
-time is what the work costs. Targets at 100,000 traces: every query within 2x of the baseline,
-the no-op make under 5 s, adding a trace under 10 s. Also the disk of the compacted layer vs
+SQL shell, and the events group-by and the one-trace filter as a user runs them: the whole
+``sitcost sql`` process against a bare Python + DuckDB process over the single file (wall and
+CPU seconds: on a shared machine the wall time waits for a CPU); then ``make process`` once (it
+writes the processed index, or reads it), a no-op ``make process``, adding one trace (``make
+process``: all stages and the compaction), the compaction of that one trace alone, and removing
+it again. Wall and CPU seconds (make and its children): on a shared machine the CPU time is what
+the work costs; each figure's line ends with the load average. Targets at 100,000 traces, each
+printed as met or missed: the ``sitcost sql`` group-by within 2x of the bare process, the no-op
+make under 5 s, adding a trace under 10 s. Also the disk of the compacted layer vs
 staging. Run: ``python bench/bench_fleet.py --sizes 1000,10000 [--source data/default]
-[--jobs 2] [--cache data/bench-cache]`` after ``make data process``; needs about 45 KiB of new
-disk and 10 inodes per trace. With --cache the datasets (and baselines) are kept and the next
+[--jobs 2] [--cache /work/fleet]`` after ``make data process``; needs about 60 KiB of new disk
+(the compacted layer and the baseline included) and a dozen inodes per trace. With --cache the datasets (and baselines) are kept and the next
 run starts from them (the dataset as built: the added trace is removed again); --no-make skips
 the make timings.
 """
