@@ -1,8 +1,9 @@
 """Every path the project reads or writes, in one place.
 
 The data root defaults to ``data/<dataset>`` under the repository and is overridden with the
-``SITCOST_DATA`` environment variable or the ``--data`` option of every command: a path, or a
-``file://`` URL of one (:func:`data_root`).
+``SITCOST_DATA`` environment variable or the ``--data`` option of every command: a path, a
+``file://`` URL of one (:func:`data_root`), or an object-store root ``s3://bucket/prefix``
+(:func:`data_location`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
 from pipeline.core.errors import UsageError
+from pipeline.core.store import Store, is_url
 
 PACKAGE = Path(__file__).resolve().parents[1]
 REPO = PACKAGE.parent
@@ -75,6 +77,12 @@ def data_root(text: str) -> Path:
     if url.query or url.fragment or not url.path:
         raise UsageError(f"{text}: a file:// data root is file:///absolute/path, nothing after it")
     return Path(unquote(url.path))
+
+
+def data_location(text: str) -> Path | Store:
+    """The data root that ``--data`` or $SITCOST_DATA names: a Store for ``s3://bucket/prefix``,
+    else a local path as :func:`data_root` reads it."""
+    return Store(text) if is_url(text) else data_root(text)
 
 
 def default_data() -> str:

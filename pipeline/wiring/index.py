@@ -17,10 +17,11 @@ whose world is missing or altered (it is retried every run, as without the index
 
 from __future__ import annotations
 
+import hashlib
 import os
 import struct
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -29,6 +30,7 @@ import pyarrow.parquet as pq
 
 from pipeline.core.atomic import write_atomic
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Stat
 from pipeline.core.tables import PART
 
 FORMAT = "3"
@@ -155,9 +157,12 @@ class Checker:
             w = self._worlds[world] = _stat(self.root.full(world))
         return own + w
 
+    def _relative(self, raw: str) -> str:
+        return self.root.relative(raw)
+
     def verdict(self, row: Row | None, raw: str, raw_key: str, settings: str) -> str:
         """verdict(dp, row, raw, raw_key, settings)."""
-        if row is None or row.raw != self.root.relative(raw):
+        if row is None or row.raw != self._relative(raw):
             return CHECK
         now = self.stats(row.trace, row.world)
         if row.stats == now:
@@ -171,6 +176,41 @@ class Checker:
         return CHECK
 
 
+# ------------------------------------------------------------------------------ on a store
+INDEX_NAME = "manifests/processed.parquet"
+
+
+def object_names(trace: str, world: str) -> list[str]:
+    """:func:`files` on an object-store root: the objects' names, relative to it."""
+    out = [f"manifests/{s}/{trace}.json" for s in STAGES]
+    out += [f"{t}/trace={trace}/{PART}" for t in TABLES]
+    return [*out, world] if world else out
+
+
+def object_stat(st: Stat | None) -> bytes:
+    """An object's (size, ETag) packed as a file's (size, mtime_ns) is: the tag as 60 bits of
+    its SHA-256; (-1, -1) for no object."""
+    if st is None:
+        return _MISSING_PACKED
+    return _PACK(st.size, int(hashlib.sha256(st.tag.encode()).hexdigest()[:15], 16))
+
+
+class StoreChecker(Checker):
+    """verdict on an object-store root, from one listing of it (name -> Stat): a row's raw
+    name is relative to the root (``raw/a.mcap``) and its stats are the objects' (size, ETag)."""
+
+    def __init__(self, listing: Mapping[str, Stat]) -> None:
+        self.listing = listing
+
+    def _relative(self, raw: str) -> str:
+        return raw
+
+    def stats(self, trace: str, world: str) -> bytes:
+        """The packed object_stat of object_names(trace, world) in the listing."""
+        get = self.listing.get
+        return b"".join([object_stat(get(n)) for n in object_names(trace, world)])
+
+
 def read(dp: DataPaths) -> dict[str, Row]:
     """The index by trace; empty when there is none, or one of another format or unreadable
     (then every trace is checked the slow way, and the index rewritten)."""
@@ -178,7 +218,17 @@ def read(dp: DataPaths) -> dict[str, Row]:
     if not path.exists():
         return {}
     try:
-        pf = pq.ParquetFile(path)
+        data = path.read_bytes()
+    except OSError as exc:
+        print(f"{path}: unreadable processed index, ignored ({exc})", file=sys.stderr)
+        return {}
+    return parse(data, str(path))
+
+
+def parse(data: bytes, where: str) -> dict[str, Row]:
+    """The rows of an index file's bytes (read names it ``where``); empty as read says."""
+    try:
+        pf = pq.ParquetFile(pa.BufferReader(data))
         meta = pf.schema_arrow.metadata or {}
         if meta.get(b"sitcost_index") != FORMAT.encode():
             return {}
@@ -186,14 +236,14 @@ def read(dp: DataPaths) -> dict[str, Row]:
         if t.schema.remove_metadata() != _SCHEMA:
             return {}
     except (OSError, pa.ArrowException) as exc:
-        print(f"{path}: unreadable processed index, ignored ({exc})", file=sys.stderr)
+        print(f"{where}: unreadable processed index, ignored ({exc})", file=sys.stderr)
         return {}
     cols = [t.column(name).to_pylist() for name in _SCHEMA.names]
     return {r[0]: r for r in map(Row._make, zip(*cols, strict=True))}
 
 
-def write(dp: DataPaths, rows: Iterable[Row]) -> None:
-    """Replace the index with these rows (sorted by trace: the same rows, the same bytes)."""
+def encode(rows: Iterable[Row]) -> bytes:
+    """The index file of these rows (sorted by trace: the same rows, the same bytes)."""
     ordered = sorted(rows, key=lambda r: r.trace)
     cols = list(zip(*ordered, strict=True)) or [()] * len(_SCHEMA)  # rows -> columns
     table = pa.table(
@@ -201,4 +251,10 @@ def write(dp: DataPaths, rows: Iterable[Row]) -> None:
     ).replace_schema_metadata({"sitcost_index": FORMAT})
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, compression="zstd")
-    write_atomic(index_file(dp), sink.getvalue().to_pybytes())
+    data: bytes = sink.getvalue().to_pybytes()
+    return data
+
+
+def write(dp: DataPaths, rows: Iterable[Row]) -> None:
+    """Replace the index with these rows (:func:`encode`)."""
+    write_atomic(index_file(dp), encode(rows))

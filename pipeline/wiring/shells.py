@@ -284,20 +284,21 @@ def settled_events(events: pl.DataFrame, n_steps: int, tail: int) -> pl.DataFram
 
 
 def process_trace(
-    dp: DataPaths, file: Path, settings: Settings, force: bool = False
+    dp: DataPaths, file: Path, settings: Settings, force: bool = False, raw_key: str = ""
 ) -> list[Manifest]:
     """Bring one trace's per-trace stages up to date (``force``: run them all); returns the
-    manifests of what ran."""
-    return _process_trace(dp, file, settings, force)[0]
+    manifests of what ran. ``raw_key``: the input's key when not file_key(file) (an object's
+    ETag-based key, pipeline.wiring.remote)."""
+    return _process_trace(dp, file, settings, force, raw_key)[0]
 
 
 def _process_trace(
-    dp: DataPaths, file: Path, settings: Settings, force: bool = False
+    dp: DataPaths, file: Path, settings: Settings, force: bool = False, raw_key: str = ""
 ) -> tuple[list[Manifest], str]:
     """process_trace, and the world print its later stages were keyed with ("" if none)."""
     trace = trace_id(file)
     ran: list[Manifest] = []
-    key = f"{file_key(file)}|{settings.key('ingest')}"
+    key = f"{raw_key or file_key(file)}|{settings.key('ingest')}"
     m = read_manifest(dp, "ingest", trace)
     # a stage reruns when its key changed, its outputs are gone, or a stage before it reran
     rerun = force or not (_fresh(m, key) and m is not None and _outputs_present(dp, m))
@@ -341,7 +342,12 @@ def settings_keys(settings: Settings) -> str:
 
 
 def index_row(
-    dp: DataPaths, file: Path, settings: Settings, ran: list[Manifest], world: str
+    dp: DataPaths,
+    file: Path,
+    settings: Settings,
+    ran: list[Manifest],
+    world: str,
+    raw_key: str = "",
 ) -> index.Row | None:
     """The processed-index row of a trace process_trace just brought up to date, or None when
     the trace is no fixed point (the next run must check it the slow way): a run that raised,
@@ -349,7 +355,7 @@ def index_row(
     trace = trace_id(file)
     if any(m.stage not in STAGES for m in ran):
         return None  # (a rosbag2 folder's key lists its files: left to the slow path)
-    raw_key = file_key(file)
+    raw_key = raw_key or file_key(file)
     ms = [read_manifest(dp, s, trace) for s in STAGES]
     first = ms[0]
     if first is None or first.key != f"{raw_key}|{settings.key('ingest')}":
@@ -378,14 +384,21 @@ Work = tuple[DataPaths, Path, Settings, bool]
 def trace_task(args: Work) -> Result:
     """process_trace of one file (forced or not): (trace, manifests of what ran, seconds, index
     row or None)."""
-    dp, file, settings, force = args
+    return run_trace(*args)
+
+
+def run_trace(
+    dp: DataPaths, file: Path, settings: Settings, force: bool = False, raw_key: str = ""
+) -> Result:
+    """trace_task of one file (``raw_key``: as process_trace takes it): a bad file, or a bug,
+    gives a rejection of that trace, never an exception (but OSError: the machine's fault)."""
     t0 = time.perf_counter()
     row = None
     try:
-        ran, world = _process_trace(dp, file, settings, force)
+        ran, world = _process_trace(dp, file, settings, force, raw_key)
         # the file went away just now: no row, the next run looks again
         with contextlib.suppress(FileNotFoundError):
-            row = index_row(dp, file, settings, ran, world)
+            row = index_row(dp, file, settings, ran, world, raw_key)
     except FileNotFoundError:  # removed while the run went on: nothing to do, nothing final
         ran = [Manifest("process", trace_id(file), "skipped", f"{file}: removed during the run")]
     except OSError:  # disk full, permission denied: the machine's fault, not the file's; stop

@@ -1,0 +1,186 @@
+"""The per-trace stages of one trace on an object-store data root (``s3://bucket/prefix``).
+
+A worker that shares no file system with the others runs :func:`remote_trace_task`: it makes a
+scratch data root (a temporary folder), fetches what the trace's stages read from the store by
+name (the raw object, or a rosbag2 folder's objects; the trace's manifests and partitions; the
+stored worlds; the root's rosbag.yaml), runs ``shells.run_trace`` there unchanged, and PUTs back
+what changed: the trace's dirty mark first, then its partitions and worlds, then deletes the
+objects of that trace its stages removed, and its manifests last. A run killed at any point
+leaves no manifest for unfinished work, so the next run redoes it. The scratch root is removed.
+
+An object's raw key is ``etag:<size>:<ETag>`` (a rosbag2 folder's: ``<name>:<size>:<ETag>`` of
+each file in it), in place of a local file's size and mtime: it changes whenever the bytes do.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import posixpath
+import shutil
+import tempfile
+from collections.abc import Iterable
+from dataclasses import replace
+from pathlib import Path
+
+from pipeline.core.manifest import Manifest
+from pipeline.core.paths import DataPaths, safe_trace_id
+from pipeline.core.store import Stat, Store
+from pipeline.formats.db import PARTITIONED
+from pipeline.formats.rosbag.config import CONFIG_NAME
+from pipeline.wiring.shells import STAGES, Result, Settings, run_trace
+
+__all__ = [
+    "RAW",
+    "for_store",
+    "object_key",
+    "raw_inputs",
+    "remote_trace_task",
+    "trace_objects",
+    "trace_of",
+]
+
+RAW = "raw/"
+_PART = "part-0.parquet"
+
+
+def trace_of(raw_name: str, folder: bool) -> str:
+    """The trace id of a raw input named ``raw/<name>`` (a file's stem; a folder's name)."""
+    name = raw_name.removeprefix(RAW).rstrip("/")
+    dot = name.rfind(".")
+    if not folder and 0 < dot < len(name) - 1:
+        name = name[:dot]
+    return safe_trace_id(name)
+
+
+def raw_inputs(listing: dict[str, Stat]) -> dict[str, dict[str, Stat]]:
+    """The inputs under ``raw/`` of a root's listing, as local raw folders have them: each
+    ``.mcap`` or ``.db3`` object directly in it, and each folder (a rosbag2 folder; ingest says
+    why another is not one) but hidden ones -> {object name: Stat} of its objects; sorted."""
+    out: dict[str, dict[str, Stat]] = {}
+    for name, st in listing.items():
+        if not name.startswith(RAW):
+            continue
+        head, sep, _ = name[len(RAW) :].partition("/")
+        if sep:
+            if not head.startswith("."):
+                out.setdefault(RAW + head, {})[name] = st
+        elif (head.endswith(".mcap") and len(head) > 5) or (
+            head.endswith(".db3") and len(head) > 4
+        ):
+            out[name] = {name: st}
+    return dict(sorted(out.items()))
+
+
+def object_key(raw_name: str, objects: dict[str, Stat]) -> str:
+    """The raw key of an input: ``etag:<size>:<ETag>`` of an object; for a folder, each file
+    directly in it as ``<name>:<size>:<ETag>``, joined by commas (as shells.file_key lists a
+    local folder's)."""
+    if list(objects) == [raw_name]:
+        st = objects[raw_name]
+        return f"etag:{st.size}:{st.tag}"
+    prefix = raw_name.rstrip("/") + "/"
+    direct = sorted(
+        (n[len(prefix) :], st) for n, st in objects.items() if "/" not in n[len(prefix) :]
+    )
+    return ",".join(f"{n}:{st.size}:{st.tag}" for n, st in direct)
+
+
+def for_store(settings: Settings, store: Store) -> Settings:
+    """shells.for_dataset on a store: the root's own rosbag.yaml object in the ingest key."""
+    try:
+        data = store.read_bytes(CONFIG_NAME)
+    except FileNotFoundError:
+        return replace(settings, bag_config="")
+    return replace(settings, bag_config=hashlib.sha256(data).hexdigest()[:16])
+
+
+def trace_objects(trace: str) -> list[str]:
+    """The objects a trace's stages own: its partitions of every table, then its manifests."""
+    parts = [f"{t}/trace={trace}/{_PART}" for t in PARTITIONED]
+    return parts + [f"manifests/{s}/{trace}.json" for s in STAGES]
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _fetch(store: Store, names: Iterable[str], root: Path) -> dict[str, str]:
+    """GET each object that exists into ``root`` (same name); name -> SHA-256 of its bytes."""
+    got: dict[str, str] = {}
+    for name in names:
+        try:
+            data = store.read_bytes(name)
+        except FileNotFoundError:
+            continue
+        dest = root / name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        dest.write_bytes(data)
+        got[name] = _digest(data)
+    return got
+
+
+def _local_files(root: Path) -> dict[str, Path]:
+    return {p.relative_to(root).as_posix(): p for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _write_back(store: Store, root: Path, trace: str, fetched: dict[str, str]) -> None:
+    """PUT what the stages changed in the scratch root, in the order that keeps a killed run
+    harmless: the dirty mark, partitions and worlds, deletions, manifests last."""
+    own = set(trace_objects(trace))
+    now = {
+        n: p
+        for n, p in _local_files(root).items()
+        if not n.startswith((RAW, "compact/")) and n != CONFIG_NAME
+    }
+    changed = {n: p for n, p in now.items() if fetched.get(n) != _digest(p.read_bytes())}
+    gone = sorted(n for n in fetched if n in own and n not in now)
+    manifests = sorted(n for n in changed if n.startswith("manifests/"))
+    data = sorted(n for n in changed if n not in manifests)
+    if any(n in own for n in data) or gone:  # the compaction folds this trace in
+        store.write_bytes(f"compact/dirty/{trace}", b"")
+    for n in data:
+        store.put(changed[n], n)
+    for n in gone:
+        store.delete(n)
+    for n in manifests:
+        store.put(changed[n], n)
+
+
+def remote_trace_task(
+    store_url: str | Store, raw_name: str, settings: Settings, force: bool = False
+) -> Result:
+    """Bring one trace of an object-store root up to date: ``raw_name`` is its input's name
+    relative to the root (``raw/a.mcap``, or a rosbag2 folder ``raw/bag``); ``settings`` as
+    the caller made them for that root (run.for_store). Returns shells.Result: (trace,
+    manifests of what ran, seconds, processed-index row or None); the row's ``stats`` are
+    empty, filled by the caller from a listing of the root after the tasks (index.StoreChecker
+    .stats). Only the store's URL travels to a worker; it makes its own client."""
+    store = store_url if isinstance(store_url, Store) else Store(store_url)
+    raw_name = raw_name.rstrip("/")
+    objects = store.list(raw_name + "/") if not raw_name.endswith((".mcap", ".db3")) else {}
+    if not objects:
+        st = store.stat(raw_name)
+        objects = {raw_name: st} if st is not None else {}
+    folder = list(objects) != [raw_name]
+    trace = trace_of(raw_name, folder and bool(objects))
+    if not objects:  # removed since it was listed: nothing final, the next run looks again
+        gone = Manifest("process", trace, "skipped", f"{raw_name}: removed during the run")
+        return trace, [gone], 0.0, None
+    key = object_key(raw_name, objects)  # before the bytes: a change meanwhile reruns next time
+    scratch = Path(tempfile.mkdtemp(prefix=f"sitcost-{trace[:40]}-"))
+    try:
+        root = scratch / "root"
+        dp = DataPaths(root)
+        root.mkdir()
+        for name in objects:  # the input: whole, the stages read it from a local file
+            store.get(name, root / name)
+        worlds = [n for n in store.list("worlds/") if posixpath.dirname(n) == "worlds"]
+        fetched = _fetch(store, [*trace_objects(trace), *worlds, CONFIG_NAME], root)
+        result = run_trace(dp, root / raw_name, settings, force, key if objects else "")
+        _write_back(store, root, trace, fetched)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    row = result[3]
+    if row is not None:
+        row = row._replace(stats=b"")
+    return result[0], result[1], result[2], row
