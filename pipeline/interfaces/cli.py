@@ -13,6 +13,7 @@ from typing import Any, NoReturn
 import pipeline
 from pipeline.core import paths
 from pipeline.core.errors import SitcostError, UsageError
+from pipeline.core.store import Store
 from pipeline.grid import cli as grid
 from pipeline.interfaces.commands import data, learn, nav2, process, report, sql, study, world
 
@@ -109,8 +110,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     fn: Handler = args.fn
     try:
-        args.data = str(paths.data_root(args.data))  # a file:// URL read as its path
-        if args.reads_data and not Path(args.data).is_dir():
+        root = paths.data_location(args.data)
+        if isinstance(root, Store):  # args.data stays the URL, the command opens it
+            if not getattr(args, "takes_store", False):
+                raise UsageError(
+                    f"sitcost {args.command}: takes a local data root, not {root} "
+                    "(object storage: see docs/object-storage.md)"
+                )
+            args.data = root.url
+        else:
+            args.data = str(root)  # a file:// URL read as its path
+        if args.reads_data and isinstance(root, Path) and not root.is_dir():
             raise UsageError(f"{args.data}: no such data root (--data, or $SITCOST_DATA)")
         return fn(args)
     except SitcostError as exc:

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 
 from pipeline.core.errors import UsageError
+from pipeline.core.paths import data_location
+from pipeline.core.store import Store
 from pipeline.interfaces.args import probability_arg
 from pipeline.interfaces.commands.base import (
     Subparsers,
@@ -66,6 +68,12 @@ def _raw_files(args: argparse.Namespace) -> list[Path] | list[str]:
     return raw_files(dp.raw)
 
 
+def _store(args: argparse.Namespace) -> Store | None:
+    """The object-store root --data names, or None for a local one."""
+    where = data_location(args.data)
+    return where if isinstance(where, Store) else None
+
+
 def _process_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="*", help="MCAP files (default: every <data>/raw/*.mcap)")
     jobs_option(p)
@@ -79,7 +87,19 @@ def _run_process(args: argparse.Namespace) -> int:
 
     settings = _settings(args)
     assert isinstance(settings, Settings)
-    if args.scheduler:
+    store = _store(args)
+    if store is not None:
+        if args.files:
+            raise UsageError(
+                f"sitcost process: {store} is processed whole (every object under raw/); "
+                "give no FILES"
+            )
+        if args.scheduler:
+            raise UsageError(f"sitcost process --scheduler: not yet on an object store ({store})")
+        from pipeline.wiring.bucket import process_store
+
+        ran = process_store(store, settings, jobs=args.jobs)
+    elif args.scheduler:
         from pipeline.wiring.cluster import process_traces_on_cluster
 
         files = [Path(f) for f in _raw_files(args)]
@@ -125,7 +145,15 @@ def _run_compact(args: argparse.Namespace) -> int:
     from pipeline.formats.compact import compact
     from pipeline.wiring.run import local_mapper
 
-    res = compact(data_paths(args), full=args.full, mapper=local_mapper(args.jobs))
+    store = _store(args)
+    if store is not None:
+        from pipeline.core.lease import store_lock
+        from pipeline.wiring.bucket import compact_bucket
+
+        with store_lock(store, "sitcost compact"):
+            res = compact_bucket(store, args.jobs, progress=False, full=args.full)
+    else:
+        res = compact(data_paths(args), full=args.full, mapper=local_mapper(args.jobs))
     print(dump({"version": res.version, "changed": res.changed, "leaves": res.leaves_written}))
     return 0
 
@@ -138,7 +166,7 @@ def register(sub: Subparsers) -> None:
         "bring ingest, viterbi and traversals up to date",
         _process_options,
         _run_process,
-    )
+    ).set_defaults(takes_store=True)
     for stage, what in STAGES.items():
         p = command(
             sub,
@@ -155,4 +183,4 @@ def register(sub: Subparsers) -> None:
         "fold staging changes into the compacted layer",
         _compact_options,
         _run_compact,
-    )
+    ).set_defaults(takes_store=True)
