@@ -20,6 +20,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable
 from dataclasses import replace
+from functools import cache
 from pathlib import Path
 
 from pipeline.core.manifest import Manifest
@@ -146,6 +147,12 @@ def _write_back(store: Store, root: Path, trace: str, fetched: dict[str, str]) -
         store.put(changed[n], n)
 
 
+@cache
+def _open(url: str) -> Store:
+    """One Store (one client, its connections kept) per URL in a worker process."""
+    return Store(url)
+
+
 def remote_trace_task(
     store_url: str | Store, raw_name: str, settings: Settings, force: bool = False
 ) -> Result:
@@ -155,7 +162,7 @@ def remote_trace_task(
     manifests of what ran, seconds, processed-index row or None); the row's ``stats`` are
     empty, filled by the caller from a listing of the root after the tasks (index.StoreChecker
     .stats). Only the store's URL travels to a worker; it makes its own client."""
-    store = store_url if isinstance(store_url, Store) else Store(store_url)
+    store = store_url if isinstance(store_url, Store) else _open(store_url)
     raw_name = raw_name.rstrip("/")
     objects = store.list(raw_name + "/") if not raw_name.endswith((".mcap", ".db3")) else {}
     if not objects:

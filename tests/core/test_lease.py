@@ -56,9 +56,7 @@ def test_a_second_writer_stops_or_waits_and_says_for_whom(
     assert not store.exists(LEASE_NAME)  # released
 
 
-def test_the_lease_is_renewed_while_held(
-    s3_root: str, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_the_lease_is_renewed_while_held(s3_root: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SITCOST_LEASE_SECONDS", "1.5")
     store = Store(s3_root)
     with store_lock(store, "long run"):
@@ -66,9 +64,8 @@ def test_the_lease_is_renewed_while_held(
         time.sleep(2.5)  # longer than the term: still held, renewed meanwhile
         now = orjson.loads(store.read_bytes(LEASE_NAME))
         assert now["expires"] > first and now["expires"] > time.time()
-        with pytest.raises(DataLocked):
-            with store_lock(store, "second", wait=False):
-                pass
+        with pytest.raises(DataLocked), store_lock(store, "second", wait=False):
+            pass
 
 
 def test_an_expired_lease_is_taken_over(s3_root: str, s3_env: dict[str, str]) -> None:

@@ -15,6 +15,7 @@ import pytest
 
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
+from pipeline.formats.versions import current_file
 from pipeline.interfaces.cli import main
 from tests.s3server import environ_with
 
@@ -54,9 +55,10 @@ def _manifests_but_keys(docs: dict[str, bytes]) -> dict[str, dict[str, object]]:
     return out
 
 
-def assert_same_as_local(store: Store, dp: DataPaths) -> None:
+def assert_same_as_local(store: Store, dp: DataPaths, current: bytes | None = None) -> None:
     """Every Parquet object (staging, compacted, but the processed index, whose keys and stats
-    say where it is) and every compacted-layer JSON is byte-identical to the local run's; the
+    say where it is) and every compacted-layer JSON is byte-identical to the local run's
+    (``current``: the version pointer expected, when not the local one); the
     manifests are the same but for their raw keys; the worlds are the same bytes."""
     index = "manifests/processed.parquet"
     local = {n: b for n, b in _local_outputs(dp.root, ".parquet").items() if n != index}
@@ -68,7 +70,7 @@ def assert_same_as_local(store: Store, dp: DataPaths) -> None:
     lj, rj = _local_outputs(dp.root, ".json"), _store_outputs(store, ".json")
     assert {n: b for n, b in rj.items() if n.startswith("compact/")} == {
         n: b for n, b in lj.items() if n.startswith("compact/")
-    }
+    } | ({"compact/current.json": current} if current is not None else {})
     assert _manifests_but_keys(rj) == _manifests_but_keys(lj)
     assert not [n for n in store.list("compact/dirty/")]  # every change folded in
 
@@ -97,6 +99,21 @@ def test_process_on_a_bucket_gives_the_local_bytes_and_a_rerun_does_nothing(
     assert "6 traces up to date (processed index), 0 to check" in err
     assert "0 stage runs" in err
     assert store.list() == before  # not one object written, not even the index
+    assert main(["--data", s3_root, "compact"]) == 0
+    assert '"version": null' in capsys.readouterr().out
+    # a partition altered or removed by something else: its trace's stages run again
+    events = "events/trace=default-0001/part-0.parquet"
+    store.write_bytes(events, b"not parquet")
+    store.delete("steps/trace=default-0002/part-0.parquet")
+    assert main(["--data", s3_root, "process"]) == 0
+    err = capsys.readouterr().err
+    assert "4 traces up to date (processed index), 2 to check" in err
+    assert "default-0001: ingest:ok viterbi:ok traversals:ok" in err
+    version = orjson.loads(current_file(small_dataset).read_bytes())
+    again = orjson.dumps(
+        {**version, "version": 2}, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS
+    )
+    assert_same_as_local(store, small_dataset, again)  # the same segments, a new version
 
 
 def test_kill_9_in_the_middle_then_rerun(
