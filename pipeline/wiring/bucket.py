@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from pipeline.core.errors import UsageError
 from pipeline.core.lease import store_lock
@@ -34,6 +34,8 @@ from pipeline.wiring.run import local_mapper
 from pipeline.wiring.shells import STAGES, Result, Settings, report_progress, settings_keys
 
 __all__ = [
+    "Tasks",
+    "Work",
     "check_store",
     "compact_bucket",
     "fill_stats",
@@ -43,6 +45,10 @@ __all__ = [
     "read_index",
     "write_index",
 ]
+
+Work = tuple[str, str, Settings, bool]  # remote_trace_task's arguments: url, raw name, ...
+Tasks = Callable[[list[Work]], Iterable[Result]]
+
 
 # past this many changed traces, one listing of the root is cheaper than a HEAD per object
 _HEADS = 50
@@ -142,15 +148,22 @@ def fill_stats(store: Store, rows: dict[str, index.Row], traces: Iterable[str]) 
         rows[t] = rows[t]._replace(stats=check.stats(t, rows[t].world))
 
 
-def _task(args: tuple[str, str, Settings, bool]) -> Result:
+def _task(args: Work) -> Result:
     return remote_trace_task(*args)
 
 
 def process_store(
-    store: Store, settings: Settings, jobs: int = 1, progress: bool = True
+    store: Store,
+    settings: Settings,
+    jobs: int = 1,
+    progress: bool = True,
+    run_tasks: Tasks | None = None,
+    mapper: compact.Mapper | None = None,
 ) -> list[Manifest]:
     """run.process_traces on an object-store root: every input under raw/, ``jobs`` local
-    worker processes, then the compaction on the bucket."""
+    worker processes, then the compaction on the bucket. ``run_tasks(work)``: the results of
+    remote_trace_task(*w) for each w, in any order (default: ``jobs`` local processes; a
+    cluster's workers); ``mapper``: the segment writes' (run.local_mapper(jobs))."""
     out: list[Manifest] = []
     with store_lock(store, "sitcost process"):
         settings = for_store(settings, store)
@@ -181,22 +194,27 @@ def process_store(
                 results.append(r)
                 yield r
 
-        out.extend(report_progress(kept(parallel_map(_task, work, jobs)), len(stale), t0, progress))
+        got = run_tasks(work) if run_tasks is not None else parallel_map(_task, work, jobs)
+        out.extend(report_progress(kept(got), len(stale), t0, progress))
         fresh = {r[0]: r[3] for r in results if r[3] is not None}
         rows.update(fresh)
         fill_stats(store, rows, fresh)
         if stale or gone or index.INDEX_NAME not in listing:
             write_index(store, rows.values())
-        compact_bucket(store, jobs, progress)
+        compact_bucket(store, jobs, progress, mapper=mapper)
     return out
 
 
 def compact_bucket(
-    store: Store, jobs: int = 1, progress: bool = True, full: bool = False
+    store: Store,
+    jobs: int = 1,
+    progress: bool = True,
+    full: bool = False,
+    mapper: compact.Mapper | None = None,
 ) -> compact.Result:
-    """compact_remote.compact_store with the segment writes on ``jobs`` local processes; one
-    line on stderr when it committed a version (as run.compact_tables)."""
-    res = compact_store(store, full=full, mapper=local_mapper(jobs))
+    """compact_remote.compact_store with the segment writes on ``jobs`` local processes (or
+    ``mapper``); one line on stderr when it committed a version (as run.compact_tables)."""
+    res = compact_store(store, full=full, mapper=mapper or local_mapper(jobs))
     if progress and res.version is not None:
         print(
             f"compacted {res.changed} changed traces: version {res.version}, "
