@@ -22,6 +22,7 @@ from typing import Any
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
 from pipeline.core.tables import PART
+from pipeline.core.transfer import BATCH, delete_many, fetch_many, write_many
 from pipeline.formats import compact
 from pipeline.formats.versions import TABLES, current_file, read_version
 
@@ -48,9 +49,8 @@ def _fetching(store: Store, dp: DataPaths, mapper: compact.Mapper) -> compact.Ma
 
     def run(fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
         need = sorted({rel for task in items for rel in task.old})
-        for rel in need:
-            if not (dp.compact / rel).exists():
-                store.get(f"compact/{rel}", dp.compact / rel)
+        missing = [f"compact/{rel}" for rel in need if not (dp.compact / rel).exists()]
+        fetch_many(store, missing, dp.root)
         return mapper(fn, items)
 
     return run
@@ -75,21 +75,18 @@ def compact_store(
         if not (marks or full or leaf_traces is not None) and _CURRENT in listing:
             return compact.Result(None, 0, 0, 0)  # nothing changed: no need to read the version
         cur = read_version(dp) if _fetch(store, _CURRENT, root) else None
-        for lf in cur.leaves.values() if cur is not None else ():
-            store.get(f"compact/{lf.index}", dp.compact / lf.index)
+        indexes = [f"compact/{lf.index}" for lf in cur.leaves.values()] if cur else []
+        fetch_many(store, indexes, root)
         (dp.compact / "dirty").mkdir(parents=True, exist_ok=True)
         for n in marks:
             (root / n).touch()
         rebuild = full or cur is None or (leaf_traces not in (None, cur.leaf_traces))
         if rebuild:
             staged = [n for t in TABLES for n in store.list(f"{t}/") if n.endswith(f"/{PART}")]
-            for n in staged:
-                store.get(n, root / n)
+            fetch_many(store, staged, root)
         else:
-            for n in marks:
-                trace = n[len(_DIRTY) :]
-                for t in TABLES:
-                    _fetch(store, f"{t}/trace={trace}/{PART}", root)
+            fresh = [n[len(_DIRTY) :] for n in marks]
+            fetch_many(store, [f"{t}/trace={x}/{PART}" for x in fresh for t in TABLES], root)
         res = compact.compact(
             dp,
             leaf_traces=leaf_traces,
@@ -100,17 +97,15 @@ def compact_store(
             return res
         new = read_version(dp)
         assert new is not None
-        for rel in sorted(new.listed()):
-            if f"compact/{rel}" not in listing:
-                store.put(dp.compact / rel, f"compact/{rel}")
+        up = [rel for rel in sorted(new.listed()) if f"compact/{rel}" not in listing]
+        for i in range(0, len(up), BATCH):
+            batch = up[i : i + BATCH]
+            write_many(store, {f"compact/{r}": (dp.compact / r).read_bytes() for r in batch})
         store.put(current_file(dp), _CURRENT)  # the commit
-        for n in marks:
-            store.delete(n)
+        delete_many(store, marks)
         keep = {f"compact/{rel}" for rel in (*new.listed(), *new.previous)}
         folders = tuple(f"compact/{sub}/" for sub in (*TABLES, "index"))
-        for n in listing:
-            if n.startswith(folders) and n not in keep:
-                store.delete(n)
+        delete_many(store, [n for n in listing if n.startswith(folders) and n not in keep])
         return res
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

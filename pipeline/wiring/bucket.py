@@ -18,6 +18,8 @@ from pipeline.core.errors import UsageError
 from pipeline.core.lease import store_lock
 from pipeline.core.manifest import Manifest
 from pipeline.core.store import Stat, Store
+from pipeline.core.tables import PART
+from pipeline.core.transfer import delete_many, stat_many, write_many
 from pipeline.core.workers import parallel_map
 from pipeline.formats import compact
 from pipeline.formats.compact_remote import compact_store
@@ -50,8 +52,9 @@ Work = tuple[str, str, Settings, bool]  # remote_trace_task's arguments: url, ra
 Tasks = Callable[[list[Work]], Iterable[Result]]
 
 
-# past this many changed traces, one listing of the root is cheaper than a HEAD per object
-_HEADS = 50
+# a listing page holds _PAGE objects; past _HEADS HEAD requests a page, list the root instead
+_PAGE = 1000
+_HEADS = 20
 
 
 def inputs_of(listing: dict[str, Stat]) -> dict[str, tuple[str, dict[str, Stat]]]:
@@ -86,12 +89,10 @@ def prune_store(store: Store, listing: dict[str, Stat], present: Iterable[str]) 
     """Remove the partitions and manifests of every trace whose raw input is gone (its id is
     not in ``present``), its dirty mark put first; returns their ids."""
     gone = sorted(_traces_in(listing) - set(present))
-    for t in gone:
-        store.write_bytes(f"compact/dirty/{t}", b"")
-        for table in PARTITIONED:
-            store.delete(f"{table}/trace={t}/part-0.parquet")
-        for stage in STAGES:
-            store.delete(f"manifests/{stage}/{t}.json")
+    write_many(store, {f"compact/dirty/{t}": b"" for t in gone})
+    parts = [f"{table}/trace={t}/{PART}" for t in gone for table in PARTITIONED]
+    delete_many(store, [n for n in parts if n in listing])
+    delete_many(store, [f"manifests/{s}/{t}.json" for t in gone for s in STAGES])
     return gone
 
 
@@ -132,15 +133,18 @@ def check_store(
     return rows, stale
 
 
-def fill_stats(store: Store, rows: dict[str, index.Row], traces: Iterable[str]) -> None:
+def fill_stats(
+    store: Store, rows: dict[str, index.Row], traces: Iterable[str], objects: int = 0
+) -> None:
     """Give the rows of ``traces`` (as remote_trace_task returned them, no stats) the stats of
-    their objects now: a HEAD per object for a few traces, else one listing of the root."""
+    their objects now: a HEAD per object (concurrent), or one listing of the root when that
+    takes fewer requests (``objects``: about how many the root holds)."""
     todo = [t for t in traces if t in rows]
     if not todo:
         return
-    if len(todo) <= _HEADS:
-        names = {n for t in todo for n in index.object_names(t, rows[t].world)}
-        listing = {n: st for n in sorted(names) if (st := store.stat(n)) is not None}
+    names = [n for t in todo for n in index.object_names(t, rows[t].world)]
+    if len(names) <= _HEADS * (1 + objects // _PAGE):
+        listing = stat_many(store, names)
     else:
         listing = store.list()
     check = index.StoreChecker(listing)
@@ -198,7 +202,7 @@ def process_store(
         out.extend(report_progress(kept(got), len(stale), t0, progress))
         fresh = {r[0]: r[3] for r in results if r[3] is not None}
         rows.update(fresh)
-        fill_stats(store, rows, fresh)
+        fill_stats(store, rows, fresh, len(listing))
         if stale or gone or index.INDEX_NAME not in listing:
             write_index(store, rows.values())
         compact_bucket(store, jobs, progress, mapper=mapper)

@@ -26,6 +26,7 @@ from pathlib import Path
 from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths, safe_trace_id
 from pipeline.core.store import Stat, Store
+from pipeline.core.transfer import delete_many, fetch_many, write_many
 from pipeline.formats.db import PARTITIONED
 from pipeline.formats.rosbag.config import CONFIG_NAME
 from pipeline.wiring.shells import STAGES, Result, Settings, run_trace
@@ -106,18 +107,9 @@ def _digest(data: bytes) -> str:
 
 
 def _fetch(store: Store, names: Iterable[str], root: Path) -> dict[str, str]:
-    """GET each object that exists into ``root`` (same name); name -> SHA-256 of its bytes."""
-    got: dict[str, str] = {}
-    for name in names:
-        try:
-            data = store.read_bytes(name)
-        except FileNotFoundError:
-            continue
-        dest = root / name
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        dest.write_bytes(data)
-        got[name] = _digest(data)
-    return got
+    """GET each object that exists into ``root`` (same name), concurrently; name -> SHA-256
+    of its bytes."""
+    return {n: _digest((root / n).read_bytes()) for n in fetch_many(store, names, root)}
 
 
 def _local_files(root: Path) -> dict[str, Path]:
@@ -139,12 +131,9 @@ def _write_back(store: Store, root: Path, trace: str, fetched: dict[str, str]) -
     data = sorted(n for n in changed if n not in manifests)
     if any(n in own for n in data) or gone:  # the compaction folds this trace in
         store.write_bytes(f"compact/dirty/{trace}", b"")
-    for n in data:
-        store.put(changed[n], n)
-    for n in gone:
-        store.delete(n)
-    for n in manifests:
-        store.put(changed[n], n)
+    write_many(store, {n: changed[n].read_bytes() for n in data})
+    delete_many(store, gone)
+    write_many(store, {n: changed[n].read_bytes() for n in manifests})
 
 
 @cache
