@@ -30,6 +30,7 @@ from pipeline.wiring.remote import (
     object_key,
     raw_inputs,
     remote_trace_task,
+    task_listing,
     trace_of,
 )
 from pipeline.wiring.run import local_mapper
@@ -48,7 +49,8 @@ __all__ = [
     "write_index",
 ]
 
-Work = tuple[str, str, Settings, bool]  # remote_trace_task's arguments: url, raw name, ...
+# remote_trace_task's arguments: url, raw name, settings, force, listing
+Work = tuple[str, str, Settings, bool, dict[str, Stat]]
 Tasks = Callable[[list[Work]], Iterable[Result]]
 
 
@@ -190,7 +192,9 @@ def process_store(
                 flush=True,
             )
         t0 = time.perf_counter()
-        work = [(store.url, name, settings, force) for name, force in stale]
+        work = [
+            (store.url, name, settings, force, task_listing(listing, name)) for name, force in stale
+        ]
         results: list[Result] = []
 
         def kept(it: Iterable[Result]) -> Iterator[Result]:

@@ -18,7 +18,7 @@ import hashlib
 import posixpath
 import shutil
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from functools import cache
 from pathlib import Path
@@ -37,6 +37,7 @@ __all__ = [
     "object_key",
     "raw_inputs",
     "remote_trace_task",
+    "task_listing",
     "trace_objects",
     "trace_of",
 ]
@@ -142,37 +143,67 @@ def _open(url: str) -> Store:
     return Store(url)
 
 
+def task_listing(listing: Mapping[str, Stat], raw_name: str) -> dict[str, Stat]:
+    """What of a root's listing remote_trace_task of ``raw_name`` is given: the input's
+    objects, its trace's own objects, the stored worlds and the root's rosbag.yaml."""
+    raw_name = raw_name.rstrip("/")
+    inside = raw_name + "/"
+    objects = {n: st for n, st in listing.items() if n == raw_name or n.startswith(inside)}
+    trace = trace_of(raw_name, list(objects) != [raw_name])
+    names = [*trace_objects(trace), CONFIG_NAME]
+    out = {n: listing[n] for n in names if n in listing}
+    worlds = {n: st for n, st in listing.items() if n.startswith("worlds/")}
+    return dict(sorted({**objects, **out, **worlds}.items()))
+
+
 def remote_trace_task(
-    store_url: str | Store, raw_name: str, settings: Settings, force: bool = False
+    store_url: str | Store,
+    raw_name: str,
+    settings: Settings,
+    force: bool = False,
+    listing: Mapping[str, Stat] | None = None,
 ) -> Result:
     """Bring one trace of an object-store root up to date: ``raw_name`` is its input's name
     relative to the root (``raw/a.mcap``, or a rosbag2 folder ``raw/bag``); ``settings`` as
-    the caller made them for that root (run.for_store). Returns shells.Result: (trace,
+    the caller made them for that root (for_store); ``force``: run every stage; ``listing``:
+    task_listing of the caller's listing of the root, taken under the root's lease (the
+    objects not in it are not asked for; None: ask for each). Returns shells.Result: (trace,
     manifests of what ran, seconds, processed-index row or None); the row's ``stats`` are
-    empty, filled by the caller from a listing of the root after the tasks (index.StoreChecker
-    .stats). Only the store's URL travels to a worker; it makes its own client."""
+    empty, filled by the caller after the tasks (bucket.fill_stats). Only the store's URL
+    travels to a worker; it makes its own client."""
     store = store_url if isinstance(store_url, Store) else _open(store_url)
     raw_name = raw_name.rstrip("/")
-    objects = store.list(raw_name + "/") if not raw_name.endswith((".mcap", ".db3")) else {}
-    if not objects:
+    if listing is not None:
+        inside = raw_name + "/"
+        objects = {n: st for n, st in listing.items() if n == raw_name or n.startswith(inside)}
+    elif raw_name.endswith((".mcap", ".db3")):
         st = store.stat(raw_name)
         objects = {raw_name: st} if st is not None else {}
+    else:  # a folder (raw_inputs gives no other kind of file)
+        objects = store.list(raw_name + "/")
     folder = list(objects) != [raw_name]
     trace = trace_of(raw_name, folder and bool(objects))
+    gone = Manifest("process", trace, "skipped", f"{raw_name}: removed during the run")
     if not objects:  # removed since it was listed: nothing final, the next run looks again
-        gone = Manifest("process", trace, "skipped", f"{raw_name}: removed during the run")
         return trace, [gone], 0.0, None
     key = object_key(raw_name, objects)  # before the bytes: a change meanwhile reruns next time
+    if listing is None:
+        worlds = [n for n in store.list("worlds/") if posixpath.dirname(n) == "worlds"]
+        wanted = [*trace_objects(trace), *worlds, CONFIG_NAME]
+    else:
+        wanted = [n for n in listing if n not in objects]
     scratch = Path(tempfile.mkdtemp(prefix=f"sitcost-{trace[:40]}-"))
     try:
         root = scratch / "root"
         dp = DataPaths(root)
         root.mkdir()
-        for name in objects:  # the input: whole, the stages read it from a local file
-            store.get(name, root / name)
-        worlds = [n for n in store.list("worlds/") if posixpath.dirname(n) == "worlds"]
-        fetched = _fetch(store, [*trace_objects(trace), *worlds, CONFIG_NAME], root)
-        result = run_trace(dp, root / raw_name, settings, force, key if objects else "")
+        try:
+            for name in objects:  # the input: whole, the stages read it from a local file
+                store.get(name, root / name)
+        except FileNotFoundError:
+            return trace, [gone], 0.0, None
+        fetched = _fetch(store, wanted, root)
+        result = run_trace(dp, root / raw_name, settings, force, key)
         _write_back(store, root, trace, fetched)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
