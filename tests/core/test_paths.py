@@ -49,3 +49,21 @@ def test_every_reader_reads_the_same_ids_back(tmp_path: Path) -> None:
     assert sorted(t for (t,) in got_duck) == want
     assert sorted(got_polars.to_list()) == want
     assert sorted(got_arrow.to_pylist()) == want
+
+
+def test_a_data_location_is_a_store_for_s3_and_a_path_otherwise(tmp_path: Path) -> None:
+    from pipeline.core.errors import UsageError
+    from pipeline.core.paths import data_location
+    from pipeline.core.store import Store
+
+    assert data_location("s3://fleet-logs/site/a") == Store("s3://fleet-logs/site/a")
+    assert data_location("S3://fleet-logs") == Store("s3://fleet-logs")
+    assert data_location("data/x") == Path("data/x")
+    assert data_location(f"file://{tmp_path}/a%20b") == tmp_path / "a b"
+    for bad in ("s3://fleet-logs/a?x=1", "s3://Bad_Bucket/a", "gs://bucket/a"):
+        try:
+            data_location(bad)
+        except UsageError as exc:
+            assert str(exc).startswith(bad.split("?")[0][:5]) and "\n" not in str(exc)
+        else:
+            raise AssertionError(f"{bad} was taken")

@@ -173,6 +173,8 @@ def test_data_roots_by_path_or_file_url(tmp_path: Path, capsys: pytest.CaptureFi
         assert str(got.value).startswith(f"{url}: ") and says in str(got.value)
         assert main(["--data", url, "sql", "select 1"]) == 2
         err = capsys.readouterr().err
+        if url.startswith("s3:"):  # a root by URL, for the commands that take one
+            says = "sitcost sql: takes a local data root, not s3://bucket/prefix"
         assert err.count("\n") == 1 and says in err
 
 
