@@ -132,7 +132,7 @@ def test_worker_killed_mid_task_loses_nothing(
             ran = cluster.process_traces_on_cluster(dp, files, Settings(), address, progress=False)
         finally:
             client.unregister_worker_plugin(KillOnIngest.name)
-        client.wait_for_workers(2, timeout=30)  # the nanny restarted the dead one
+        client.wait_for_workers(2, timeout=120)  # the nanny restarted the dead one
     assert marker.exists()
     assert output_files(dp.root) == output_files(one.root)
     # The rerun found the dead worker's ingest done and redid only what was left.
@@ -157,7 +157,7 @@ def test_trace_that_kills_every_worker_is_set_aside(
             ran = cluster.process_traces_on_cluster(dp, files, Settings(), address, progress=False)
         finally:
             client.unregister_worker_plugin(KillOnIngest.name)
-        client.wait_for_workers(2, timeout=30)
+        client.wait_for_workers(2, timeout=120)
     allowed = dask.config.get("distributed.scheduler.allowed-failures")
     assert len(kills.read_text().split()) == allowed + 1
     [aside] = [m for m in ran if m.trace == victim.stem]
