@@ -203,3 +203,5 @@ def store_lock(store: Store, what: str, wait: bool = True, shared: bool = False)
         yield
     finally:
         held.release()
+    if held.lost:  # another run took the root over meanwhile: this one's outputs are in doubt
+        raise DataLocked(f"{store}: the lease ran out during the run (renewals failed); run again")

@@ -97,3 +97,17 @@ def test_readers_share_but_never_beside_a_writer(s3_root: str, s3_env: dict[str,
         out, err = _other(s3_root, s3_env, wait=False, shared=True).communicate(timeout=60)
         assert out == "" and "in use by sitcost process (pid" in err  # a reader waits
     assert store.list() == {}
+
+
+def test_a_lease_taken_over_meanwhile_fails_the_run(
+    s3_root: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("SITCOST_LEASE_SECONDS", "1.5")
+    store = Store(s3_root)
+    other = {"holder": "a run that found it expired", "expires": time.time() + 60, "token": "z"}
+    lost = pytest.raises(DataLocked, match="the lease ran out during the run")
+    with lost, store_lock(store, "slow run"):
+        store.write_bytes(LEASE_NAME, orjson.dumps(other))  # as a takeover leaves it
+        time.sleep(1.5)  # a renewal or two: refused (another tag)
+    assert "lost the lease .lock" in capsys.readouterr().err
+    assert orjson.loads(store.read_bytes(LEASE_NAME))["token"] == "z"  # not deleted: not ours
