@@ -52,6 +52,7 @@ nav:
       - The command line and SQL: cli.md
       - Reports: reports.md
       - Dask cluster: cluster.md
+      - Object storage: object-storage.md
       - Grid testbed: grid.md
       - Hostile input: hostile-input.md
   - Architecture: architecture.md
