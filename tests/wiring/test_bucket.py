@@ -4,6 +4,7 @@ object set aside, and a data root copied from a disk to a bucket."""
 
 from __future__ import annotations
 
+import shutil
 import signal
 import subprocess
 import sys
@@ -17,10 +18,21 @@ from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
 from pipeline.formats.versions import current_file
 from pipeline.interfaces.cli import main
+from pipeline.wiring.run import Settings, process_traces, raw_files
 from tests.s3server import environ_with
 
 # what a local run leaves that is no output (locks, the empty dirty folder)
 _NOT_OUTPUT = (".lock", "compact/.lock")
+
+
+@pytest.fixture(scope="module")
+def local_run(small_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """The six traces processed on a local root of this module's own (the session's
+    small_dataset is shared: other tests add to it)."""
+    dp = DataPaths(tmp_path_factory.mktemp("local") / "root")
+    shutil.copytree(small_raw, dp.raw)
+    process_traces(dp, raw_files(dp.raw), Settings(), progress=False)
+    return dp
 
 
 def _upload_raw(store: Store, raw: Path) -> None:
@@ -86,12 +98,12 @@ def _sitcost(url: str, env: dict[str, str], *args: str) -> subprocess.Popen[str]
 
 
 def test_process_on_a_bucket_gives_the_local_bytes_and_a_rerun_does_nothing(
-    s3_root: str, small_dataset: DataPaths, capsys: pytest.CaptureFixture[str]
+    s3_root: str, local_run: DataPaths, capsys: pytest.CaptureFixture[str]
 ) -> None:
     store = Store(s3_root)
-    _upload_raw(store, small_dataset.raw)
+    _upload_raw(store, local_run.raw)
     assert main(["--data", s3_root, "process", "--jobs", "2"]) == 0
-    assert_same_as_local(store, small_dataset)
+    assert_same_as_local(store, local_run)
     capsys.readouterr()
     before = store.list()
     assert main(["--data", s3_root, "process"]) == 0
@@ -109,18 +121,18 @@ def test_process_on_a_bucket_gives_the_local_bytes_and_a_rerun_does_nothing(
     err = capsys.readouterr().err
     assert "4 traces up to date (processed index), 2 to check" in err
     assert "default-0001: ingest:ok viterbi:ok traversals:ok" in err
-    version = orjson.loads(current_file(small_dataset).read_bytes())
+    version = orjson.loads(current_file(local_run).read_bytes())
     again = orjson.dumps(
         {**version, "version": 2}, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS
     )
-    assert_same_as_local(store, small_dataset, again)  # the same segments, a new version
+    assert_same_as_local(store, local_run, again)  # the same segments, a new version
 
 
 def test_kill_9_in_the_middle_then_rerun(
-    s3_root: str, s3_env: dict[str, str], small_dataset: DataPaths
+    s3_root: str, s3_env: dict[str, str], local_run: DataPaths
 ) -> None:
     store = Store(s3_root)
-    _upload_raw(store, small_dataset.raw)
+    _upload_raw(store, local_run.raw)
     env = {**s3_env, "SITCOST_LEASE_SECONDS": "2"}
     run = _sitcost(s3_root, env, "process")
     deadline = time.monotonic() + 240
@@ -135,19 +147,19 @@ def test_kill_9_in_the_middle_then_rerun(
     again = _sitcost(s3_root, env, "process")
     _, err = again.communicate(timeout=300)
     assert again.returncode == 0, err
-    assert_same_as_local(store, small_dataset)
+    assert_same_as_local(store, local_run)
 
 
 def test_two_runs_at_once_lose_no_trace(
-    s3_root: str, s3_env: dict[str, str], small_dataset: DataPaths
+    s3_root: str, s3_env: dict[str, str], local_run: DataPaths
 ) -> None:
     store = Store(s3_root)
-    _upload_raw(store, small_dataset.raw)
+    _upload_raw(store, local_run.raw)
     runs = [_sitcost(s3_root, s3_env, "process") for _ in range(2)]
     errs = [r.communicate(timeout=300)[1] for r in runs]
     assert [r.returncode for r in runs] == [0, 0], errs
     assert any("is in use by sitcost process (pid" in e for e in errs)
-    assert_same_as_local(store, small_dataset)
+    assert_same_as_local(store, local_run)
 
 
 def test_a_corrupt_raw_object_is_set_aside(
@@ -170,24 +182,29 @@ def test_a_corrupt_raw_object_is_set_aside(
 
 
 def test_a_root_copied_from_disk_to_a_bucket(
-    s3_root: str, small_dataset: DataPaths, capsys: pytest.CaptureFixture[str]
+    s3_root: str, local_run: DataPaths, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Copied with its tables and manifests, every trace's stages run once more (the raw key
     was the file's size and mtime, it is now the object's ETag), giving the same bytes: no
     partition is written again and the compacted layer stays the version it was."""
     store = Store(s3_root)
-    for p in sorted(small_dataset.root.rglob("*")):
+    for p in sorted(local_run.root.rglob("*")):
         if p.is_file():
-            store.put(p, p.relative_to(small_dataset.root).as_posix())
+            store.put(p, p.relative_to(local_run.root).as_posix())
     version = store.read_bytes("compact/current.json")
     parts = {n: st for n, st in store.list().items() if n.endswith("/part-0.parquet")}
     assert main(["--data", s3_root, "process"]) == 0
     assert "[6/6]" in capsys.readouterr().err
     assert store.read_bytes("compact/current.json") == version
     assert {n: st for n, st in store.list().items() if n.endswith("/part-0.parquet")} == parts
-    assert_same_as_local(store, small_dataset)
+    assert_same_as_local(store, local_run)
     assert main(["--data", s3_root, "process"]) == 0
     assert "6 traces up to date" in capsys.readouterr().err
+    assert main(["--data", s3_root, "compact", "--full"]) == 0  # from every staging object
+    assert '"version": 2' in capsys.readouterr().out
+    again = {**orjson.loads(version), "version": 2}
+    pointer = orjson.dumps(again, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS)
+    assert_same_as_local(store, local_run, pointer)
 
 
 def test_commands_without_object_storage_refuse_in_one_line(
