@@ -24,6 +24,8 @@ class TrainingSettings:
     seed: int = 0  # seed of the CV folds
     folds: int = 10  # cross-validation folds
     prior: str = "pooled"  # sparse arcs: "pooled" (group trees, shrunk) or "flat" (weight 1.0)
+    cell_factors: bool = True  # pooled: an arc's factor also per group leaf, shrunk by its spread
+    group_goal: bool = False  # pooled: group trees split on the goal too (else held constant)
 
     def __post_init__(self) -> None:
         if self.prior not in PRIORS:

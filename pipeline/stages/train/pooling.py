@@ -45,16 +45,18 @@ class GroupPrior:
     strength: float  # k = sigma^2 / tau^2, in events
     center: float  # the typical arc's mean ratio (median over arcs): where factors shrink to
     rows: list[dict[str, Any]]  # the tree's leaf rows, open ends cut to the events (open_end_rows)
+    cells: dict[int, tuple[float, float]]  # per row (its "leaf"): (sigma^2, k) of cell factors
+    held: dict[str, Any]  # the features its tree holds constant, at their values
 
 
 def _ratio_spread(
-    ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, min_events: int
+    ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, min_events: int, center: float | None = None
 ) -> tuple[float, float, float]:
     """(sigma^2, tau^2, center) of weight ratios: within arcs, between the arcs' means and
     their median (method of moments, over arcs with at least MIN_LEAF events; tau^2 from
     min_events and center 1 if it cannot be). The prior strength is k = sigma^2 / tau^2
     (empirical Bayes on the group's arcs); the center is the median arc's, not 1 (the
-    event-weighted mean, i.e. the busiest arcs')."""
+    event-weighted mean, i.e. the busiest arcs'), unless ``center`` is given."""
     df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
     per = (
         df.group_by("arc")
@@ -72,9 +74,9 @@ def _ratio_spread(
     big = per.filter(pl.col("n") >= MIN_LEAF)
     floor = sigma2 / (10.0 * min_events)  # at most 10 x min_events events of prior strength
     if big.height < 3:
-        return sigma2, sigma2 / min_events, 1.0
+        return sigma2, sigma2 / min_events if center is None else floor, center or 1.0
     m = big["m"].to_numpy()
-    center = float(np.median(m))
+    center = float(np.median(m)) if center is None else center
     tau2 = float(np.mean((m - center) ** 2) - np.mean(sigma2 / big["sw"].to_numpy()))
     return sigma2, max(tau2, floor), center
 
@@ -82,8 +84,9 @@ def _ratio_spread(
 def _fit_group(
     events: pl.DataFrame, level: str, key: str, settings: TrainingSettings
 ) -> GroupPrior:
-    """The tree of one group's events (ARC_SPECIFIC features left out) and its ratio spread."""
-    X = _group_view(events.select(FEATURES))
+    """The tree of one group's events (the _held features left out) and its ratio spread."""
+    held = _held(settings)
+    X = _group_view(events.select(FEATURES), held)
     y = events["weight"].to_numpy().astype(np.float64)
     w = events["sample_weight"].to_numpy().astype(np.float64)
     tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
@@ -92,7 +95,37 @@ def _fit_group(
     ratio = y / tree.predict(X)
     sigma2, tau2, center = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
     rows = open_end_rows(tree, X, w, events["trace"].to_numpy())
-    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, center, rows)
+    cells = _cell_spreads(rows, X, ratio, events["arc"].to_numpy(), w, settings)
+    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, center, rows, cells, held)
+
+
+def _cell_spreads(
+    rows: list[dict[str, Any]],
+    X: pl.DataFrame,
+    ratio: np.ndarray,
+    arc: np.ndarray,
+    w: np.ndarray,
+    settings: TrainingSettings,
+) -> dict[int, tuple[float, float]]:
+    """Per group row with events: (sigma^2, k) of the arcs' cell factors there, the arc's ratio
+    in the row over its ratio everywhere (_ratio_spread's moments, around 1: the group's value).
+    A row where the group's arcs agree gets a strong k (the cell factor stays near 1); one where
+    they part (a slowdown on some of them only) a weak k, so each keeps its own level there.
+    Empty unless ``settings.cell_factors``."""
+    if not settings.cell_factors:
+        return {}
+    df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
+    overall = df.group_by("arc").agg(f=(pl.col("r") * pl.col("w")).sum() / pl.col("w").sum())
+    rel = df.join(overall, on="arc", how="left", maintain_order="left")
+    rel_ratio = (rel["r"] / rel["f"]).to_numpy()
+    out: dict[int, tuple[float, float]] = {}
+    for r in rows:
+        hit = in_row(r, X)
+        if r["events"] == 0 or not hit.any():
+            continue
+        sigma2, tau2, _ = _ratio_spread(rel_ratio[hit], arc[hit], w[hit], settings.min_events, 1.0)
+        out[int(r["leaf"])] = (sigma2, sigma2 / tau2)
+    return out
 
 
 def _own_cells(
@@ -141,11 +174,21 @@ def _intersect(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any] | None:
 # so a split on speed isolates a few runs and lends their situation (a quiet Saturday) to no
 # query or to the wrong one. An arc's own tree still splits on both.
 ARC_SPECIFIC = {"prior_arc": -1, "speed_cm_s": 0.0}  # held at these values in group trees
+# The goal of a leg lies beyond some of a group's arcs and not others, so in a group tree a goal
+# tells the arcs apart (which part of a corridor a run drives), not a situation they share: with
+# one category per goal node, ranked by mean weight, it isolates the arcs a slowdown hits and
+# parts their time window. Held too unless TrainingSettings.group_goal.
+GOAL_HELD = {"goal": ""}
 
 
-def _group_view(X: pl.DataFrame) -> pl.DataFrame:
-    """X (the FEATURES columns) as a group tree sees it: ARC_SPECIFIC features held constant."""
-    return X.with_columns(pl.lit(v, dtype=X[f].dtype).alias(f) for f, v in ARC_SPECIFIC.items())
+def _held(settings: TrainingSettings) -> dict[str, Any]:
+    """The features a group tree holds constant, at their values."""
+    return ARC_SPECIFIC if settings.group_goal else {**ARC_SPECIFIC, **GOAL_HELD}
+
+
+def _group_view(X: pl.DataFrame, held: dict[str, Any]) -> pl.DataFrame:
+    """X (the FEATURES columns) as a group tree sees it: the ``held`` features constant."""
+    return X.with_columns(pl.lit(v, dtype=X[f].dtype).alias(f) for f, v in held.items())
 
 
 def pooled_rows(
@@ -170,7 +213,7 @@ def pooled_rows(
     g_idx = np.full(own.height, -1, dtype=np.int64)
     g_val = np.ones(own.height)
     for j, gr in g_rows.items():  # the rows partition the situations (the arc's events among them)
-        hit = in_row(gr, _group_view(X))
+        hit = in_row(gr, _group_view(X, prior.held))
         g_idx[hit], g_val[hit] = j, gr["weight"]
     ratio = y / g_val
     l_rows, in_ls, at_ls = _own_cells(X, w, own["trace"].to_numpy(), tree)
@@ -178,12 +221,18 @@ def pooled_rows(
     # at hours the arc was never traversed is still lent to it
     ranges = g_tree.ranges
     k, width = prior.strength, len(g_rows)
+    factors: dict[int, tuple[float, float]] = {}
+    own_factor = np.ones(own.height)  # per event: the factor of the own row it lies in
+    for node, lr in sorted(l_rows.items()):
+        n_l = float(w[at_ls[node]].sum())
+        f_l = (float((ratio * w)[at_ls[node]].sum()) + k * prior.center) / (n_l + k)
+        factors[node] = (f_l, prior.within_var / (n_l + k))
+        own_factor[in_row(lr, X)] = f_l
+    cell_ratio = ratio / own_factor
     rows: list[dict[str, Any]] = []
     for node, lr in sorted(l_rows.items()):
-        in_l, at_l = in_ls[node], at_ls[node]
-        n_l = float(w[at_l].sum())
-        factor = (float((ratio * w)[at_l].sum()) + k * prior.center) / (n_l + k)
-        var_f = prior.within_var / (n_l + k)
+        in_l = in_ls[node]
+        factor, var_f = factors[node]
         for j, gr in sorted(g_rows.items()):
             cond = _intersect(lr, gr)
             if cond is None:
@@ -191,11 +240,13 @@ def pooled_rows(
             cell = in_l & (g_idx == j)
             n = float(w[cell].sum())
             mean = float((w * y)[cell].sum()) / n if n > 0 else 0.0
-            p = factor * gr["weight"]
+            g, var_g = _cell_factor(cell_ratio, w, g_idx == j, prior.cells.get(j))
+            p = factor * g * gr["weight"]
             value = (n * mean + k * p) / (n + k)
-            std = lr["std"] if lr["std"] is not None else factor * gr["std"]
+            std = lr["std"] if lr["std"] is not None else factor * g * gr["std"]
             se_own = std / float(np.sqrt(max(n, 1.0)))
-            se_p = float(np.sqrt(factor**2 * gr["se"] ** 2 + gr["weight"] ** 2 * var_f))
+            se_p = g * float(np.sqrt(factor**2 * gr["se"] ** 2 + gr["weight"] ** 2 * var_f))
+            se_p = float(np.hypot(se_p, factor * gr["weight"] * np.sqrt(var_g)))
             row = {
                 **cond,
                 "arc": arc,
@@ -215,6 +266,18 @@ def pooled_rows(
                 row[f"{f}_min"], row[f"{f}_max"] = ranges[f]
             rows.append({name: row[name] for name in costs.leaf_schema().names})
     return rows
+
+
+def _cell_factor(
+    cell_ratio: np.ndarray, w: np.ndarray, in_j: np.ndarray, spread: tuple[float, float] | None
+) -> tuple[float, float]:
+    """(g, its variance): the arc's ratio to its own factor over its events in a group row,
+    shrunk toward 1 with that row's strength (1, 0 where the row has none)."""
+    if spread is None:
+        return 1.0, 0.0
+    sigma2, k = spread
+    n = float(w[in_j].sum())
+    return (float((cell_ratio * w)[in_j].sum()) + k) / (n + k), sigma2 / (n + k)
 
 
 def group_priors(
