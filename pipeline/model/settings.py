@@ -12,6 +12,8 @@ from typing import Any
 from pipeline.core.errors import LookupFileError
 
 PRIORS = ("pooled", "flat")
+# settings added after lookups were first stored, at the values that trained those lookups
+BEFORE_THEM = {"cell_factors": False, "group_goal": True}
 
 
 @dataclass(frozen=True)
@@ -38,10 +40,11 @@ class TrainingSettings:
 
     @classmethod
     def from_json(cls, doc: object, origin: str) -> TrainingSettings:
-        """Settings from their JSON form; LookupFileError naming ``origin`` if malformed."""
+        """Settings from their JSON form (a key it lacks: BEFORE_THEM, else the default);
+        LookupFileError naming ``origin`` if malformed."""
         if not isinstance(doc, dict) or set(doc) - set(cls.__dataclass_fields__):
             raise LookupFileError(f"{origin}: training settings must be an object of known keys")
         try:
-            return cls(**doc)
+            return cls(**{**BEFORE_THEM, **doc})
         except TypeError as exc:
             raise LookupFileError(f"{origin}: bad training settings ({exc})") from exc

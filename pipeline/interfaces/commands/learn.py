@@ -57,6 +57,18 @@ def _train_options(p: argparse.ArgumentParser) -> None:
         default=default.prior,
         help="arcs without a tree: their group's tree, shrunk (pooled) or weight 1.0 (flat)",
     )
+    p.add_argument(
+        "--cell-factors",
+        action=argparse.BooleanOptionalAction,
+        default=default.cell_factors,
+        help="pooled: an arc's factor also per group leaf, shrunk by the group's spread there",
+    )
+    p.add_argument(
+        "--group-goal",
+        action=argparse.BooleanOptionalAction,
+        default=default.group_goal,
+        help="pooled: let group trees split on the goal (default: held constant)",
+    )
     scheduler_option(p)
 
 
@@ -74,6 +86,8 @@ def _run_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         folds=args.folds,
         prior=args.prior,
+        cell_factors=args.cell_factors,
+        group_goal=args.group_goal,
     )
     with data_lock(dp.root, "sitcost train"):  # never beside a run rewriting events
         fault = lookup_fault(dp.costs)
