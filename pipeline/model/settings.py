@@ -27,6 +27,7 @@ class TrainingSettings:
     folds: int = 10  # cross-validation folds
     prior: str = "pooled"  # sparse arcs: "pooled" (group trees, shrunk) or "flat" (weight 1.0)
     cell_factors: bool = True  # pooled: an arc's factor also per group leaf, shrunk by its spread
+    cell_alpha: float = 0.01  # level of the test that a group leaf's arcs differ (cell factors)
     group_goal: bool = False  # pooled: group trees split on the goal too (else held constant)
 
     def __post_init__(self) -> None:
@@ -34,6 +35,8 @@ class TrainingSettings:
             raise LookupFileError(f"training prior {self.prior!r}: not one of {', '.join(PRIORS)}")
         if self.min_events < 1 or self.folds < 1:
             raise LookupFileError("training settings: min_events and folds must be >= 1")
+        if not 0.0 <= self.cell_alpha <= 1.0:
+            raise LookupFileError("training settings: cell_alpha must be in [0, 1]")
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)

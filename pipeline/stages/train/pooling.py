@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import polars as pl
+from scipy.stats import chi2
 
 from pipeline.model import costs
 from pipeline.model.costs import CATEGORICAL, FEATURES, NUMERIC, TrainingSettings
@@ -124,8 +125,28 @@ def _cell_spreads(
         if r["events"] == 0 or not hit.any():
             continue
         sigma2, tau2, _ = _ratio_spread(rel_ratio[hit], arc[hit], w[hit], settings.min_events, 1.0)
+        if _arcs_agree(rel_ratio[hit], arc[hit], w[hit], sigma2, settings.cell_alpha):
+            tau2 = sigma2 / (10.0 * settings.min_events)  # _ratio_spread's floor
         out[int(r["leaf"])] = (sigma2, sigma2 / tau2)
     return out
+
+
+def _arcs_agree(
+    rel_ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, sigma2: float, alpha: float
+) -> bool:
+    """Whether the arcs' mean cell ratios (arcs with MIN_LEAF events) are consistent with 1,
+    all of them: the homogeneity test Q = sum of sample weight x (mean - 1)^2 / sigma^2, chi^2
+    with one degree of freedom per arc, not rejected at level ``alpha``. A between-arc spread
+    estimated from a few events per arc is mostly noise; the cell keeps the group's level."""
+    df = pl.DataFrame({"arc": arc, "r": rel_ratio, "w": w})
+    per = df.group_by("arc").agg(
+        n=pl.len(), sw=pl.col("w").sum(), m=(pl.col("r") * pl.col("w")).sum() / pl.col("w").sum()
+    )
+    big = per.filter(pl.col("n") >= MIN_LEAF)
+    if big.height < 3:
+        return True
+    q = float((big["sw"].to_numpy() * (big["m"].to_numpy() - 1.0) ** 2).sum() / sigma2)
+    return bool(chi2.sf(q, big.height) > alpha)
 
 
 def _own_cells(
