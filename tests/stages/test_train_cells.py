@@ -17,7 +17,8 @@ import pytest
 from pipeline.core import tables
 from pipeline.core.paths import DataPaths
 from pipeline.formats import compact, db
-from pipeline.model.costs import CostLookup, Situation, TrainingSettings
+from pipeline.model.costs import FEATURES, CostLookup, Situation, TrainingSettings
+from pipeline.stages.train import fit_lookup
 from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
 
@@ -36,8 +37,8 @@ def _slowed(arc: int, when: datetime) -> bool:
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
-    """Runs of an hour each over three weeks (08:00-17:00), each toward one goal node, crossing
-    the corridor's arcs; the events staged per run and compacted."""
+    """Runs of an hour each over three weeks (08:00-17:00), each toward one goal node (of
+    many), crossing three of the corridor's arcs; the events staged per run and compacted."""
     rng = np.random.default_rng(24)
     w = le.world()
     goals = sorted(w.nodes)
@@ -107,3 +108,16 @@ def test_an_arc_keeps_a_slowdown_its_group_mates_do_not_share(
     assert (new[:, mates] < 1.0 + (want.min() - 1) / 3).all(), new
     outside = _weights(_lookup(root, tmp_path), OUTSIDE)
     assert (outside < 1.0 + (want.min() - 1) / 3).all(), outside
+
+
+def test_group_trees_hold_the_goal_unless_asked(root: DataPaths) -> None:
+    """A goal tells a group's arcs apart: by default no group tree splits on it."""
+    events = db.query(root, "training_set", min_events=1, half_life_days=None)
+    for group_goal in (False, True):
+        settings = TrainingSettings(min_events=25, group_goal=group_goal)
+        prior = fit_lookup(events, le.world(), settings).priors[CORRIDOR[0]]
+        t = prior.tree.model.tree_
+        split_on = {FEATURES[f] for f in t.feature if f >= 0}
+        assert ("goal" in prior.held) is not group_goal
+        assert "goal" not in split_on or group_goal, split_on
+        assert {"ct_s", "day_of_week"} <= split_on  # the window, either way

@@ -75,7 +75,7 @@ def _ratio_spread(
     big = per.filter(pl.col("n") >= MIN_LEAF)
     floor = sigma2 / (10.0 * min_events)  # at most 10 x min_events events of prior strength
     if big.height < 3:
-        return sigma2, sigma2 / min_events if center is None else floor, center or 1.0
+        return sigma2, sigma2 / min_events, 1.0 if center is None else center
     m = big["m"].to_numpy()
     center = float(np.median(m)) if center is None else center
     tau2 = float(np.mean((m - center) ** 2) - np.mean(sigma2 / big["sw"].to_numpy()))
