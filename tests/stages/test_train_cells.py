@@ -8,7 +8,6 @@ stages (staging partitions, compaction, training set, train_stage) on wean-lobby
 from __future__ import annotations
 
 from datetime import datetime, timedelta
-from pathlib import Path
 
 import numpy as np
 import polars as pl
@@ -27,7 +26,8 @@ SLOWED = (2, 3)
 WINDOW = (14 * 3600, 16 * 3600)
 DAYS = (1, 3)  # Tuesday, Thursday (Python weekday)
 START = datetime(2025, 3, 3)  # a Monday
-OLD = {"cell_factors": False, "group_goal": True}  # the pooled prior before these settings
+NEW = TrainingSettings(min_events=25)
+OLD = TrainingSettings(min_events=25, cell_factors=False, group_goal=True)  # before these two
 
 
 def _slowed(arc: int, when: datetime) -> bool:
@@ -61,10 +61,10 @@ def root(tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
     return dp
 
 
-def _lookup(dp: DataPaths, tmp: Path, **kw: bool) -> CostLookup:
-    train_stage(dp, TrainingSettings(min_events=25, **kw), world=le.world())
+def _lookup(dp: DataPaths, settings: TrainingSettings) -> CostLookup:
+    train_stage(dp, settings, world=le.world())
     lookup = CostLookup.load(dp.costs)
-    assert lookup.settings == TrainingSettings(min_events=25, **kw)
+    assert lookup.settings == settings
     return lookup
 
 
@@ -82,9 +82,7 @@ def _weights(lookup: CostLookup, when: list[datetime]) -> np.ndarray:
     )
 
 
-def test_an_arc_keeps_a_slowdown_its_group_mates_do_not_share(
-    root: DataPaths, tmp_path: Path
-) -> None:
+def test_an_arc_keeps_a_slowdown_its_group_mates_do_not_share(root: DataPaths) -> None:
     events = db.query(root, "training_set", min_events=1, half_life_days=None)
     inside = events.filter(
         pl.col("day_of_week").is_in([d + 1 for d in DAYS])
@@ -97,8 +95,8 @@ def test_an_arc_keeps_a_slowdown_its_group_mates_do_not_share(
     assert all(3 <= counts[a] <= total[a] / 10 for a in SLOWED)  # rare: a few of the arc's events
     slowed = [CORRIDOR.index(a) for a in SLOWED]
     mates = [i for i, a in enumerate(CORRIDOR) if a not in SLOWED]
-    new = _weights(_lookup(root, tmp_path), INSIDE)
-    old = _weights(_lookup(root, tmp_path, **OLD), INSIDE)
+    new = _weights(_lookup(root, NEW), INSIDE)
+    old = _weights(_lookup(root, OLD), INSIDE)
     want = np.array([own[a] for a in SLOWED])
     # each slowed arc reaches at least 2/3 of its own events' slowdown inside the window, and
     # closer to it than the prior without cell factors, which shrinks it toward the group
@@ -106,7 +104,7 @@ def test_an_arc_keeps_a_slowdown_its_group_mates_do_not_share(
     assert (np.abs(new[:, slowed] - want) < np.abs(old[:, slowed] - want)).all(), (new, old)
     # its group-mates, never slowed, are not lent the slowdown
     assert (new[:, mates] < 1.0 + (want.min() - 1) / 3).all(), new
-    outside = _weights(_lookup(root, tmp_path), OUTSIDE)
+    outside = _weights(_lookup(root, NEW), OUTSIDE)
     assert (outside < 1.0 + (want.min() - 1) / 3).all(), outside
 
 
