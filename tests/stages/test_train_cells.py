@@ -1,7 +1,7 @@
 """Pooled priors with a slowdown on some of a group's arcs only: cell factors, goal held.
 
 A rare window (Tue/Thu 14:00-16:00, x3) on two of corridor A's five arcs, a few events of each
-inside it among ~100; every run drives toward one of many goals. Trained through the real
+inside it among ~300; every run drives toward one of many goals. Trained through the real
 stages (staging partitions, compaction, training set, train_stage) on wean-lobby.
 """
 
@@ -95,7 +95,8 @@ def test_an_arc_keeps_a_slowdown_its_group_mates_do_not_share(root: DataPaths) -
     assert all(3 <= counts[a] <= total[a] / 10 for a in SLOWED)  # rare: a few of the arc's events
     slowed = [CORRIDOR.index(a) for a in SLOWED]
     mates = [i for i, a in enumerate(CORRIDOR) if a not in SLOWED]
-    new = _weights(_lookup(root, NEW), INSIDE)
+    lookup = _lookup(root, NEW)
+    new = _weights(lookup, INSIDE)
     old = _weights(_lookup(root, OLD), INSIDE)
     want = np.array([own[a] for a in SLOWED])
     # each slowed arc reaches at least 2/3 of its own events' slowdown inside the window, and
@@ -104,7 +105,7 @@ def test_an_arc_keeps_a_slowdown_its_group_mates_do_not_share(root: DataPaths) -
     assert (np.abs(new[:, slowed] - want) < np.abs(old[:, slowed] - want)).all(), (new, old)
     # its group-mates, never slowed, are not lent the slowdown
     assert (new[:, mates] < 1.0 + (want.min() - 1) / 3).all(), new
-    outside = _weights(_lookup(root, NEW), OUTSIDE)
+    outside = _weights(lookup, OUTSIDE)
     assert (outside < 1.0 + (want.min() - 1) / 3).all(), outside
 
 
