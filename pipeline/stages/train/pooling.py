@@ -4,8 +4,10 @@ An arc's group is the smallest of its corridor, its type and all arcs whose othe
 ``min_events`` events (``group_priors``); the group's tree leaves out the features whose effect
 goes through an arc's own geometry (``ARC_SPECIFIC``). In each cell of (own leaf, group leaf)
 the weight is the partial-pooling mean of the arc's events and the group's prior scaled by the
-arc's factor (``pooled_rows``): an arc keeps its own tree where its data are dense and borrows
-the group's pattern (a lunch crowd it saw too rarely) where they are not.
+arc's factor and its cell factor in that group leaf (``pooled_rows``): an arc keeps its own tree
+where its data are dense and borrows the group's pattern (a lunch crowd it saw too rarely) where
+they are not, and keeps its own level in a group leaf where the group's arcs part (a slowdown on
+some of them only, ``_cell_spreads``).
 """
 
 from __future__ import annotations
@@ -222,7 +224,9 @@ def pooled_rows(
     In the cell of own row l and group leaf j the weight is (n w + k p) / (n + k): n, w = the
     sample weight and mean of the arc's events in the cell, k = the group's prior strength, p =
     the group leaf's weight times the arc's factor in l (its mean ratio to the group tree there,
-    shrunk toward the group's center, its typical arc's ratio, with the same k). An arc without
+    shrunk toward the group's center, its typical arc's ratio, with the same k) times its cell
+    factor in j (its events' ratio over their own leaf's factor in j, shrunk toward 1 with j's
+    own strength: ``GroupPrior.cells``; 1 without cell factors). An arc without
     a tree of its own is one leaf l; one never traversed has no events in any cell, so it gets
     the group tree itself, with the between-arc spread as its uncertainty.
     """
@@ -250,6 +254,7 @@ def pooled_rows(
         factors[node] = (f_l, prior.within_var / (n_l + k))
         own_factor[in_row(lr, X)] = f_l
     cell_ratio = ratio / own_factor
+    cells = {j: _cell_factor(cell_ratio, w, g_idx == j, prior.cells.get(j)) for j in g_rows}
     rows: list[dict[str, Any]] = []
     for node, lr in sorted(l_rows.items()):
         in_l = in_ls[node]
@@ -261,7 +266,7 @@ def pooled_rows(
             cell = in_l & (g_idx == j)
             n = float(w[cell].sum())
             mean = float((w * y)[cell].sum()) / n if n > 0 else 0.0
-            g, var_g = _cell_factor(cell_ratio, w, g_idx == j, prior.cells.get(j))
+            g, var_g = cells[j]
             p = factor * g * gr["weight"]
             value = (n * mean + k * p) / (n + k)
             std = lr["std"] if lr["std"] is not None else factor * g * gr["std"]
