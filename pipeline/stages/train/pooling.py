@@ -48,18 +48,20 @@ class GroupPrior:
     strength: float  # k = sigma^2 / tau^2, in events
     center: float  # the typical arc's mean ratio (median over arcs): where factors shrink to
     rows: list[dict[str, Any]]  # the tree's leaf rows, open ends cut to the events (open_end_rows)
-    cells: dict[int, tuple[float, float]]  # per row (its "leaf"): (sigma^2, k) of cell factors
+    cells: dict[
+        int, tuple[float, float, float]
+    ]  # per row ("leaf"): cell factors' sigma^2, k, center
     held: dict[str, Any]  # the features its tree holds constant, at their values
 
 
 def _ratio_spread(
-    ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, min_events: int, center: float | None = None
+    ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, min_events: int
 ) -> tuple[float, float, float]:
     """(sigma^2, tau^2, center) of weight ratios: within arcs, between the arcs' means and
     their median (method of moments, over arcs with at least MIN_LEAF events; tau^2 from
     min_events and center 1 if it cannot be). The prior strength is k = sigma^2 / tau^2
     (empirical Bayes on the group's arcs); the center is the median arc's, not 1 (the
-    event-weighted mean, i.e. the busiest arcs'), unless ``center`` is given."""
+    event-weighted mean, i.e. the busiest arcs')."""
     df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
     per = (
         df.group_by("arc")
@@ -77,9 +79,9 @@ def _ratio_spread(
     big = per.filter(pl.col("n") >= MIN_LEAF)
     floor = sigma2 / (10.0 * min_events)  # at most 10 x min_events events of prior strength
     if big.height < 3:
-        return sigma2, sigma2 / min_events, 1.0 if center is None else center
+        return sigma2, sigma2 / min_events, 1.0
     m = big["m"].to_numpy()
-    center = float(np.median(m)) if center is None else center
+    center = float(np.median(m))
     tau2 = float(np.mean((m - center) ** 2) - np.mean(sigma2 / big["sw"].to_numpy()))
     return sigma2, max(tau2, floor), center
 
@@ -109,27 +111,28 @@ def _cell_spreads(
     arc: np.ndarray,
     w: np.ndarray,
     settings: TrainingSettings,
-) -> dict[int, tuple[float, float]]:
-    """Per group row with events: (sigma^2, k) of the arcs' cell factors there, the arc's ratio
-    in the row over its ratio everywhere (_ratio_spread's moments, around 1: the group's value).
-    A row where the group's arcs agree gets a strong k (the cell factor stays near 1); one where
-    they part (a slowdown on some of them only) a weak k, so each keeps its own level there.
-    Empty unless ``settings.cell_factors``."""
+) -> dict[int, tuple[float, float, float]]:
+    """Per group row with events: (sigma^2, k, center) of the arcs' cell factors there, an
+    arc's cell factor being its ratio in the row over its ratio everywhere. Where the group's
+    arcs agree (_arcs_agree) the factors shrink toward 1, the group's value, with the strongest
+    k; where they part (a slowdown on some of them only) toward the typical arc's, with k from
+    their spread (_ratio_spread), so each arc keeps its own level there and one without events
+    there gets the typical arc's. Empty unless ``settings.cell_factors``."""
     if not settings.cell_factors:
         return {}
     df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
     overall = df.group_by("arc").agg(f=(pl.col("r") * pl.col("w")).sum() / pl.col("w").sum())
     rel = df.join(overall, on="arc", how="left", maintain_order="left")
     rel_ratio = (rel["r"] / rel["f"]).to_numpy()
-    out: dict[int, tuple[float, float]] = {}
+    out: dict[int, tuple[float, float, float]] = {}
     for r in rows:
         hit = in_row(r, X)
         if r["events"] == 0 or not hit.any():
             continue
-        sigma2, tau2, _ = _ratio_spread(rel_ratio[hit], arc[hit], w[hit], settings.min_events, 1.0)
+        sigma2, tau2, center = _ratio_spread(rel_ratio[hit], arc[hit], w[hit], settings.min_events)
         if _arcs_agree(rel_ratio[hit], arc[hit], w[hit], sigma2, settings.cell_alpha):
-            tau2 = sigma2 / (10.0 * settings.min_events)  # _ratio_spread's floor
-        out[int(r["leaf"])] = (sigma2, sigma2 / tau2)
+            tau2, center = sigma2 / (10.0 * settings.min_events), 1.0  # _ratio_spread's floor
+        out[int(r["leaf"])] = (sigma2, sigma2 / tau2, center)
     return out
 
 
@@ -225,8 +228,8 @@ def pooled_rows(
     sample weight and mean of the arc's events in the cell, k = the group's prior strength, p =
     the group leaf's weight times the arc's factor in l (its mean ratio to the group tree there,
     shrunk toward the group's center, its typical arc's ratio, with the same k) times its cell
-    factor in j (its events' ratio over their own leaf's factor in j, shrunk toward 1 with j's
-    own strength: ``GroupPrior.cells``; 1 without cell factors). An arc without
+    factor in j (its events' ratio over their own leaf's factor in j, shrunk toward j's center
+    with j's own strength: ``GroupPrior.cells``; 1 without cell factors). An arc without
     a tree of its own is one leaf l; one never traversed has no events in any cell, so it gets
     the group tree itself, with the between-arc spread as its uncertainty.
     """
@@ -295,15 +298,18 @@ def pooled_rows(
 
 
 def _cell_factor(
-    cell_ratio: np.ndarray, w: np.ndarray, in_j: np.ndarray, spread: tuple[float, float] | None
+    cell_ratio: np.ndarray,
+    w: np.ndarray,
+    in_j: np.ndarray,
+    spread: tuple[float, float, float] | None,
 ) -> tuple[float, float]:
     """(g, its variance): the arc's ratio to its own factor over its events in a group row,
-    shrunk toward 1 with that row's strength (1, 0 where the row has none)."""
+    shrunk toward the row's center with its strength (1, 0 where the row has none)."""
     if spread is None:
         return 1.0, 0.0
-    sigma2, k = spread
+    sigma2, k, center = spread
     n = float(w[in_j].sum())
-    return (float((cell_ratio * w)[in_j].sum()) + k) / (n + k), sigma2 / (n + k)
+    return (float((cell_ratio * w)[in_j].sum()) + k * center) / (n + k), sigma2 / (n + k)
 
 
 def group_priors(
