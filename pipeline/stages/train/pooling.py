@@ -4,8 +4,10 @@ An arc's group is the smallest of its corridor, its type and all arcs whose othe
 ``min_events`` events (``group_priors``); the group's tree leaves out the features whose effect
 goes through an arc's own geometry (``ARC_SPECIFIC``). In each cell of (own leaf, group leaf)
 the weight is the partial-pooling mean of the arc's events and the group's prior scaled by the
-arc's factor (``pooled_rows``): an arc keeps its own tree where its data are dense and borrows
-the group's pattern (a lunch crowd it saw too rarely) where they are not.
+arc's factor and its cell factor in that group leaf (``pooled_rows``): an arc keeps its own tree
+where its data are dense and borrows the group's pattern (a lunch crowd it saw too rarely) where
+they are not, and keeps its own level in a group leaf where the group's arcs part (a slowdown on
+some of them only, ``_cell_spreads``).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import polars as pl
+from scipy.stats import chi2
 
 from pipeline.model import costs
 from pipeline.model.costs import CATEGORICAL, FEATURES, NUMERIC, TrainingSettings
@@ -45,6 +48,10 @@ class GroupPrior:
     strength: float  # k = sigma^2 / tau^2, in events
     center: float  # the typical arc's mean ratio (median over arcs): where factors shrink to
     rows: list[dict[str, Any]]  # the tree's leaf rows, open ends cut to the events (open_end_rows)
+    cells: dict[
+        int, tuple[float, float, float]
+    ]  # per row ("leaf"): cell factors' sigma^2, k, center
+    held: dict[str, Any]  # the features its tree holds constant, at their values
 
 
 def _ratio_spread(
@@ -82,8 +89,9 @@ def _ratio_spread(
 def _fit_group(
     events: pl.DataFrame, level: str, key: str, settings: TrainingSettings
 ) -> GroupPrior:
-    """The tree of one group's events (ARC_SPECIFIC features left out) and its ratio spread."""
-    X = _group_view(events.select(FEATURES))
+    """The tree of one group's events (the _held features left out) and its ratio spread."""
+    held = _held(settings)
+    X = _group_view(events.select(FEATURES), held)
     y = events["weight"].to_numpy().astype(np.float64)
     w = events["sample_weight"].to_numpy().astype(np.float64)
     tree = fit_arc_tree(X, y, w, seed=settings.seed, one_se=settings.one_se, folds=settings.folds)
@@ -92,7 +100,58 @@ def _fit_group(
     ratio = y / tree.predict(X)
     sigma2, tau2, center = _ratio_spread(ratio, events["arc"].to_numpy(), w, settings.min_events)
     rows = open_end_rows(tree, X, w, events["trace"].to_numpy())
-    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, center, rows)
+    cells = _cell_spreads(rows, X, ratio, events["arc"].to_numpy(), w, settings)
+    return GroupPrior(level, key, tree, sigma2, tau2, sigma2 / tau2, center, rows, cells, held)
+
+
+def _cell_spreads(
+    rows: list[dict[str, Any]],
+    X: pl.DataFrame,
+    ratio: np.ndarray,
+    arc: np.ndarray,
+    w: np.ndarray,
+    settings: TrainingSettings,
+) -> dict[int, tuple[float, float, float]]:
+    """Per group row with events: (sigma^2, k, center) of the arcs' cell factors there, an
+    arc's cell factor being its ratio in the row over its ratio everywhere. Where the group's
+    arcs agree (_arcs_agree) the factors shrink toward 1, the group's value, with the strongest
+    k; where they part (a slowdown on some of them only) toward the typical arc's, with k from
+    their spread (_ratio_spread), so each arc keeps its own level there and one without events
+    there gets the typical arc's. Empty unless ``settings.cell_factors``."""
+    if not settings.cell_factors:
+        return {}
+    df = pl.DataFrame({"arc": arc, "r": ratio, "w": w})
+    overall = df.group_by("arc").agg(f=(pl.col("r") * pl.col("w")).sum() / pl.col("w").sum())
+    rel = df.join(overall, on="arc", how="left", maintain_order="left")
+    rel_ratio = (rel["r"] / rel["f"]).to_numpy()
+    out: dict[int, tuple[float, float, float]] = {}
+    for r in rows:
+        hit = in_row(r, X)
+        if r["events"] == 0 or not hit.any():
+            continue
+        sigma2, tau2, center = _ratio_spread(rel_ratio[hit], arc[hit], w[hit], settings.min_events)
+        if _arcs_agree(rel_ratio[hit], arc[hit], w[hit], sigma2, settings.cell_alpha):
+            tau2, center = sigma2 / (10.0 * settings.min_events), 1.0  # _ratio_spread's floor
+        out[int(r["leaf"])] = (sigma2, sigma2 / tau2, center)
+    return out
+
+
+def _arcs_agree(
+    rel_ratio: np.ndarray, arc: np.ndarray, w: np.ndarray, sigma2: float, alpha: float
+) -> bool:
+    """Whether the arcs' mean cell ratios (arcs with MIN_LEAF events) are consistent with 1,
+    all of them: the homogeneity test Q = sum of sample weight x (mean - 1)^2 / sigma^2, chi^2
+    with one degree of freedom per arc, not rejected at level ``alpha``. A between-arc spread
+    estimated from a few events per arc is mostly noise; the cell keeps the group's level."""
+    df = pl.DataFrame({"arc": arc, "r": rel_ratio, "w": w})
+    per = df.group_by("arc").agg(
+        n=pl.len(), sw=pl.col("w").sum(), m=(pl.col("r") * pl.col("w")).sum() / pl.col("w").sum()
+    )
+    big = per.filter(pl.col("n") >= MIN_LEAF)
+    if big.height < 3:
+        return True
+    q = float((big["sw"].to_numpy() * (big["m"].to_numpy() - 1.0) ** 2).sum() / sigma2)
+    return bool(chi2.sf(q, big.height) > alpha)
 
 
 def _own_cells(
@@ -141,11 +200,21 @@ def _intersect(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any] | None:
 # so a split on speed isolates a few runs and lends their situation (a quiet Saturday) to no
 # query or to the wrong one. An arc's own tree still splits on both.
 ARC_SPECIFIC = {"prior_arc": -1, "speed_cm_s": 0.0}  # held at these values in group trees
+# The goal of a leg lies beyond some of a group's arcs and not others, so in a group tree a goal
+# tells the arcs apart (which part of a corridor a run drives), not a situation they share: with
+# one category per goal node, ranked by mean weight, it isolates the arcs a slowdown hits and
+# parts their time window. Held too unless TrainingSettings.group_goal.
+GOAL_HELD = {"goal": ""}
 
 
-def _group_view(X: pl.DataFrame) -> pl.DataFrame:
-    """X (the FEATURES columns) as a group tree sees it: ARC_SPECIFIC features held constant."""
-    return X.with_columns(pl.lit(v, dtype=X[f].dtype).alias(f) for f, v in ARC_SPECIFIC.items())
+def _held(settings: TrainingSettings) -> dict[str, Any]:
+    """The features a group tree holds constant, at their values."""
+    return ARC_SPECIFIC if settings.group_goal else {**ARC_SPECIFIC, **GOAL_HELD}
+
+
+def _group_view(X: pl.DataFrame, held: dict[str, Any]) -> pl.DataFrame:
+    """X (the FEATURES columns) as a group tree sees it: the ``held`` features constant."""
+    return X.with_columns(pl.lit(v, dtype=X[f].dtype).alias(f) for f, v in held.items())
 
 
 def pooled_rows(
@@ -158,7 +227,9 @@ def pooled_rows(
     In the cell of own row l and group leaf j the weight is (n w + k p) / (n + k): n, w = the
     sample weight and mean of the arc's events in the cell, k = the group's prior strength, p =
     the group leaf's weight times the arc's factor in l (its mean ratio to the group tree there,
-    shrunk toward the group's center, its typical arc's ratio, with the same k). An arc without
+    shrunk toward the group's center, its typical arc's ratio, with the same k) times its cell
+    factor in j (its events' ratio over their own leaf's factor in j, shrunk toward j's center
+    with j's own strength: ``GroupPrior.cells``; 1 without cell factors). An arc without
     a tree of its own is one leaf l; one never traversed has no events in any cell, so it gets
     the group tree itself, with the between-arc spread as its uncertainty.
     """
@@ -170,7 +241,7 @@ def pooled_rows(
     g_idx = np.full(own.height, -1, dtype=np.int64)
     g_val = np.ones(own.height)
     for j, gr in g_rows.items():  # the rows partition the situations (the arc's events among them)
-        hit = in_row(gr, _group_view(X))
+        hit = in_row(gr, _group_view(X, prior.held))
         g_idx[hit], g_val[hit] = j, gr["weight"]
     ratio = y / g_val
     l_rows, in_ls, at_ls = _own_cells(X, w, own["trace"].to_numpy(), tree)
@@ -178,12 +249,19 @@ def pooled_rows(
     # at hours the arc was never traversed is still lent to it
     ranges = g_tree.ranges
     k, width = prior.strength, len(g_rows)
+    factors: dict[int, tuple[float, float]] = {}
+    own_factor = np.ones(own.height)  # per event: the factor of the own row it lies in
+    for node, lr in sorted(l_rows.items()):
+        n_l = float(w[at_ls[node]].sum())
+        f_l = (float((ratio * w)[at_ls[node]].sum()) + k * prior.center) / (n_l + k)
+        factors[node] = (f_l, prior.within_var / (n_l + k))
+        own_factor[in_row(lr, X)] = f_l
+    cell_ratio = ratio / own_factor
+    cells = {j: _cell_factor(cell_ratio, w, g_idx == j, prior.cells.get(j)) for j in g_rows}
     rows: list[dict[str, Any]] = []
     for node, lr in sorted(l_rows.items()):
-        in_l, at_l = in_ls[node], at_ls[node]
-        n_l = float(w[at_l].sum())
-        factor = (float((ratio * w)[at_l].sum()) + k * prior.center) / (n_l + k)
-        var_f = prior.within_var / (n_l + k)
+        in_l = in_ls[node]
+        factor, var_f = factors[node]
         for j, gr in sorted(g_rows.items()):
             cond = _intersect(lr, gr)
             if cond is None:
@@ -191,11 +269,13 @@ def pooled_rows(
             cell = in_l & (g_idx == j)
             n = float(w[cell].sum())
             mean = float((w * y)[cell].sum()) / n if n > 0 else 0.0
-            p = factor * gr["weight"]
+            g, var_g = cells[j]
+            p = factor * g * gr["weight"]
             value = (n * mean + k * p) / (n + k)
-            std = lr["std"] if lr["std"] is not None else factor * gr["std"]
+            std = lr["std"] if lr["std"] is not None else factor * g * gr["std"]
             se_own = std / float(np.sqrt(max(n, 1.0)))
-            se_p = float(np.sqrt(factor**2 * gr["se"] ** 2 + gr["weight"] ** 2 * var_f))
+            se_p = g * float(np.sqrt(factor**2 * gr["se"] ** 2 + gr["weight"] ** 2 * var_f))
+            se_p = float(np.hypot(se_p, factor * gr["weight"] * np.sqrt(var_g)))
             row = {
                 **cond,
                 "arc": arc,
@@ -215,6 +295,21 @@ def pooled_rows(
                 row[f"{f}_min"], row[f"{f}_max"] = ranges[f]
             rows.append({name: row[name] for name in costs.leaf_schema().names})
     return rows
+
+
+def _cell_factor(
+    cell_ratio: np.ndarray,
+    w: np.ndarray,
+    in_j: np.ndarray,
+    spread: tuple[float, float, float] | None,
+) -> tuple[float, float]:
+    """(g, its variance): the arc's ratio to its own factor over its events in a group row,
+    shrunk toward the row's center with its strength (1, 0 where the row has none)."""
+    if spread is None:
+        return 1.0, 0.0
+    sigma2, k, center = spread
+    n = float(w[in_j].sum())
+    return (float((cell_ratio * w)[in_j].sum()) + k * center) / (n + k), sigma2 / (n + k)
 
 
 def group_priors(
