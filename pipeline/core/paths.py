@@ -12,9 +12,13 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import unquote, urlsplit
 
 from pipeline.core.errors import UsageError
+
+if TYPE_CHECKING:
+    from pipeline.core.store import Store
 
 PACKAGE = Path(__file__).resolve().parents[1]
 REPO = PACKAGE.parent
@@ -75,6 +79,14 @@ def data_root(text: str) -> Path:
     if url.query or url.fragment or not url.path:
         raise UsageError(f"{text}: a file:// data root is file:///absolute/path, nothing after it")
     return Path(unquote(url.path))
+
+
+def data_location(text: str) -> Path | Store:
+    """The data root that ``--data`` names: a :class:`~pipeline.core.store.Store` for an
+    object-store URL (``s3://bucket/prefix``), else the local folder :func:`data_root` reads."""
+    from pipeline.core.store import Store, is_url
+
+    return Store(text) if is_url(text) else data_root(text)
 
 
 def default_data() -> str:

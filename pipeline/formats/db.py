@@ -5,7 +5,9 @@ version, named one by one, no glob); ``layer="staging"`` reads the per-trace par
 (checks and benchmarks). Both give the same columns: the declared ones, ``trace``, and the
 TIMESTAMP twins ``*_utc`` of the ``*_ns`` columns. Every table gets a view, also when it has no
 rows yet: then an empty relation of that schema, so that a query over a young dataset returns no
-rows instead of failing on a missing table. Paths reach DuckDB as bound parameters, never
+rows instead of failing on a missing table. On an object-store root (a Store) the views read the
+same objects by ``s3://`` URL through the Store's registered filesystem (no download). Paths and
+URLs reach DuckDB as bound parameters, never
 formatted into SQL text; the session time zone is UTC, so timestamps print the same everywhere.
 Opening the compacted layer's views reads JSON and Parquet footers only (no Arrow or Polars in
 this process unless a table is empty or a query result is asked for as a frame).
@@ -16,13 +18,14 @@ from __future__ import annotations
 import json
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import duckdb
 
 from pipeline.core import paths
 from pipeline.core.errors import LookupFileError
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Store
 from pipeline.formats import versions
 
 if TYPE_CHECKING:
@@ -40,29 +43,60 @@ _HIVE_SQL = (
 )
 _FILE_SQL = "select * from read_parquet($file)"
 
+Root: TypeAlias = DataPaths | Store  # a local data root's folders, or an object-store root
+COSTS = "models/costs.parquet"  # the lookup's name under a root (DataPaths.costs)
 
-def connect(dp: DataPaths, layer: str = "compacted") -> duckdb.DuckDBPyConnection:
+
+def read_version(root: Root) -> versions.Version | None:
+    """The compacted layer's committed version (pipeline.formats.versions) of either root."""
+    if isinstance(root, DataPaths):
+        return versions.read_version(root)
+    name = "compact/current.json"
+    try:
+        data = root.read_bytes(name)
+    except FileNotFoundError:
+        return None
+    return versions.parse_version(data, root.url_of(name))
+
+
+def pending(root: Root) -> int:
+    """How many traces changed in staging since the last compaction (dirty marks)."""
+    if isinstance(root, DataPaths):
+        return versions.pending(root)
+    return len(root.list("compact/dirty"))
+
+
+def table_files(root: Root, table: str, version: versions.Version | None) -> list[str]:
+    """The segment files (local paths or ``s3://`` URLs) of a table in ``version``."""
+    names = [] if version is None else version.files(table)
+    if isinstance(root, DataPaths):
+        return [str(root.compact / f) for f in names]
+    return [root.url_of(f"compact/{f}") for f in names]
+
+
+def connect(dp: Root, layer: str = "compacted") -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB with a view per table of ``dp`` (and ``costs`` for the cost lookup)."""
     if layer not in LAYERS:
         raise ValueError(f"layer {layer!r}: expected one of {LAYERS}")
     con = duckdb.connect(":memory:")
     con.execute("set TimeZone = 'UTC'")
-    version = versions.read_version(dp) if layer == "compacted" else None
+    if isinstance(dp, Store):
+        dp.register(con)
+    version = read_version(dp) if layer == "compacted" else None
     for table in PARTITIONED:
         if layer == "compacted":
-            files = versions.table_files(dp, table, version) if version is not None else []
-            _files_view(con, table, files)
+            _files_view(con, table, table_files(dp, table, version))
         else:
-            _staging_view(con, table, getattr(dp, table))
-    _costs_view(con, dp.costs)
+            _staging_view(con, table, dp)
+    _costs_view(con, dp)
     for name in STAGING:
         con.sql(sql_text(name)).create_view(name)
     return con
 
 
-def _files_view(con: duckdb.DuckDBPyConnection, table: str, files: list[Path]) -> None:
+def _files_view(con: duckdb.DuckDBPyConnection, table: str, files: list[str]) -> None:
     if files:
-        con.sql(_FILES_SQL, params={"files": [str(f) for f in files]}).create_view(table)
+        con.sql(_FILES_SQL, params={"files": files}).create_view(table)
     else:
         _empty_view(con, table)
 
@@ -96,11 +130,18 @@ def _empty_view(con: duckdb.DuckDBPyConnection, table: str) -> None:
     con.sql(f"select {', '.join(cols)} where false").create_view(table)
 
 
-def _staging_view(con: duckdb.DuckDBPyConnection, table: str, folder: Path) -> None:
+def _staging_view(con: duckdb.DuckDBPyConnection, table: str, root: Root) -> None:
     from pipeline.core import tables
     from pipeline.formats import compact
 
-    if not any(folder.glob(f"trace=*/{tables.PART}")):
+    if isinstance(root, Store):
+        glob = root.url_of(f"{table}/trace=*/{tables.PART}")
+        found = any(n.endswith(f"/{tables.PART}") for n in root.list(table))
+    else:
+        folder = getattr(root, table)
+        glob = str(folder / "trace=*" / tables.PART)
+        found = any(folder.glob(f"trace=*/{tables.PART}"))
+    if not found:
         _empty_view(con, table)
         return
     columns = ", ".join(
@@ -110,7 +151,6 @@ def _staging_view(con: duckdb.DuckDBPyConnection, table: str, folder: Path) -> N
             for ns, utc in compact.utc_columns(table).items()
         ]
     )
-    glob = str(folder / "trace=*" / tables.PART)
     con.sql(_HIVE_SQL.format(columns=columns), params={"glob": glob}).create_view(table)
 
 
@@ -123,11 +163,12 @@ def _declared_columns(table: str) -> tuple[tuple[str, str], ...]:
 
 
 def _open_lookup(
-    con: duckdb.DuckDBPyConnection, file: Path
+    con: duckdb.DuckDBPyConnection, file: str
 ) -> tuple[duckdb.DuckDBPyRelation | None, str]:
-    """The cost lookup ``file`` as a relation, or None and why it cannot be read (one line)."""
+    """The cost lookup ``file`` (a path or URL) as a relation, or None and why it cannot be read
+    (one line)."""
     try:
-        rel = con.sql(_FILE_SQL, params={"file": str(file)})
+        rel = con.sql(_FILE_SQL, params={"file": file})
     except duckdb.Error as exc:
         return None, f"not a readable Parquet cost lookup ({' '.join(str(exc).split())})"
     if tuple(rel.columns) != tuple(c for c, _ in _declared_columns("costs")):
@@ -135,28 +176,39 @@ def _open_lookup(
     return rel, ""
 
 
-def lookup_fault(file: Path) -> str | None:
-    """Why the cost lookup ``file`` cannot be read, in one line; None when it can, or when
-    there is none."""
-    if not file.is_file():
+def lookup_fault(file: Path | Store) -> str | None:
+    """Why the cost lookup ``file`` (or the one of a Store root) cannot be read, in one line;
+    None when it can, or when there is none."""
+    if not _has_lookup(file):
         return None
     con = duckdb.connect(":memory:")
     try:
-        rel, fault = _open_lookup(con, file)
+        if isinstance(file, Store):
+            file.register(con)
+        rel, fault = _open_lookup(con, _lookup_file(file))
     finally:
         con.close()
     return None if rel is not None else fault
 
 
-def _costs_view(con: duckdb.DuckDBPyConnection, file: Path) -> None:
-    if not file.is_file():
+def _has_lookup(file: Path | Store) -> bool:
+    return file.exists(COSTS) if isinstance(file, Store) else file.is_file()
+
+
+def _lookup_file(file: Path | Store) -> str:
+    return file.url_of(COSTS) if isinstance(file, Store) else str(file)
+
+
+def _costs_view(con: duckdb.DuckDBPyConnection, root: Root) -> None:
+    file = root if isinstance(root, Store) else root.costs
+    if not _has_lookup(file):
         from pipeline.model.costs import leaf_schema
 
         con.from_arrow(leaf_schema().empty_table()).create_view("costs")
         return
-    rel, fault = _open_lookup(con, file)
+    rel, fault = _open_lookup(con, _lookup_file(file))
     if rel is None:
-        raise LookupFileError(f"{file}: {fault}; `sitcost train` writes it again")
+        raise LookupFileError(f"{_lookup_file(file)}: {fault}; `sitcost train` writes it again")
     rel.create_view("costs")
 
 
@@ -165,7 +217,7 @@ def sql_text(name: str) -> str:
     return (paths.SQL / f"{name}.sql").read_text()
 
 
-def query(dp: DataPaths, name: str, **params: Any) -> pl.DataFrame:
+def query(dp: Root, name: str, **params: Any) -> pl.DataFrame:
     """Run ``sql/<name>.sql`` over the dataset's views with ``params`` bound as ``$name``."""
     con = connect(dp)
     try:

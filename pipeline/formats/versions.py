@@ -21,6 +21,7 @@ __all__ = [
     "Leaf",
     "Version",
     "current_file",
+    "parse_version",
     "pending",
     "read_version",
     "table_files",
@@ -79,8 +80,13 @@ def read_version(dp: DataPaths) -> Version | None:
     path = current_file(dp)
     if not path.exists():
         return None
+    return parse_version(path.read_bytes(), str(path))
+
+
+def parse_version(data: bytes, path: str) -> Version:
+    """The version pointer's bytes (from ``path``, named in the error) as a Version."""
     try:
-        doc = orjson.loads(path.read_bytes())
+        doc = orjson.loads(data)
         if doc["format"] != FORMAT:
             raise SchemaError(f"{path}: compacted-layer format {doc['format']}, expected {FORMAT}")
         return Version(

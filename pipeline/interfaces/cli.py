@@ -14,12 +14,22 @@ import pipeline
 from pipeline.core import paths
 from pipeline.core.errors import SitcostError, UsageError
 from pipeline.grid import cli as grid
-from pipeline.interfaces.commands import data, learn, nav2, process, report, sql, study, world
+from pipeline.interfaces.commands import (
+    data,
+    learn,
+    nav2,
+    process,
+    report,
+    root,
+    sql,
+    study,
+    world,
+)
 
 __all__ = ["Parser", "build_parser", "main"]
 
 # the groups in the order `sitcost --help` lists their commands
-GROUPS = (data, process, learn, nav2, study, world, report, sql, grid)
+GROUPS = (data, process, learn, nav2, study, world, report, sql, root, grid)
 
 # What `sitcost --help` tells a user (the module docstring is for developers).
 DESCRIPTION = """Learn where and when a robot's routes go slow, from its own execution logs, and
@@ -109,8 +119,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     fn: Handler = args.fn
     try:
-        args.data = str(paths.data_root(args.data))  # a file:// URL read as its path
-        if args.reads_data and not Path(args.data).is_dir():
+        root = paths.data_location(args.data)
+        args.data = str(root)  # a file:// URL read as its path; an s3:// root as its URL
+        if not isinstance(root, Path):
+            if not getattr(args, "on_store", False):
+                raise UsageError(
+                    f"sitcost {args.command}: does not take an object-store data root "
+                    f"({args.data}) yet: give a local folder"
+                )
+        elif args.reads_data and not root.is_dir():
             raise UsageError(f"{args.data}: no such data root (--data, or $SITCOST_DATA)")
         return fn(args)
     except SitcostError as exc:

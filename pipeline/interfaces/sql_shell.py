@@ -30,6 +30,7 @@ import duckdb
 from pipeline.core.atomic import replacing
 from pipeline.core.errors import QueryRefused, SitcostError, UsageError, WorldSpecError
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Store
 from pipeline.formats import db
 from pipeline.interfaces.sql_check import ALLOWED, QueryFailed, one_line, statements
 from pipeline.model.world import parse_world
@@ -55,10 +56,13 @@ MAX_ROWS = 40
 
 
 # ------------------------------------------------------------------------------ the connection
-def _table_folders(dp: DataPaths) -> list[Path]:
-    """The folders the shell may read: every table's staging folder, the compacted layer that
-    db.connect's views read, and the models folder."""
-    return [getattr(dp, t) for t in db.PARTITIONED] + [dp.compact, dp.models]
+def _table_folders(dp: db.Root) -> list[str]:
+    """The folders the shell may read (each ending in a separator): every table's staging
+    folder, the compacted layer that db.connect's views read, and the models folder."""
+    names = [*db.PARTITIONED, "compact", "models"]
+    if isinstance(dp, Store):
+        return [dp.url_of(n) + "/" for n in names]
+    return [str(dp.root / n) + os.sep for n in names]
 
 
 # the arcs table's columns and DuckDB types; length is a float: an imported site's arcs are not
@@ -75,23 +79,38 @@ _ARCS = {
 }
 
 
-def _arcs_columns(dp: DataPaths) -> dict[str, list[Any]]:
+def _world_texts(dp: db.Root) -> Iterator[tuple[str, str, str]]:
+    """(hash, origin, text) of every world spec stored in the dataset, by name; a file that is
+    not UTF-8 text is left out."""
+    if isinstance(dp, Store):
+        for name in dp.list("worlds"):
+            stem = name.removeprefix("worlds/").removesuffix(".yaml")
+            if name.endswith(".yaml") and "/" not in stem:
+                with suppress(OSError, UnicodeDecodeError):
+                    yield stem, dp.url_of(name), dp.read_bytes(name).decode()
+        return
+    for spec in sorted(dp.worlds.glob("*.yaml")) if dp.worlds.is_dir() else []:
+        with suppress(OSError, UnicodeDecodeError):
+            yield spec.stem, str(spec), spec.read_text()
+
+
+def _arcs_columns(dp: db.Root) -> dict[str, list[Any]]:
     """The arcs of every world attached to the dataset's traces, column by column: world,
     arc, ends, type, corridor, length (m); what events.arc means on the map."""
     cols: dict[str, list[Any]] = {c: [] for c in _ARCS}
-    for spec in sorted(dp.worlds.glob("*.yaml")) if dp.worlds.is_dir() else []:
+    for stem, origin, text in _world_texts(dp):
         try:
-            w = parse_world(spec.read_text(), str(spec))
-        except (WorldSpecError, OSError, UnicodeDecodeError):
+            w = parse_world(text, origin)
+        except WorldSpecError:
             continue  # a grid map, or a file no trace can use: never a reason to refuse SQL
         for a in sorted(w.arcs.values(), key=lambda a: a.id):
-            row = (w.name, spec.stem, a.id, a.u, a.v, a.type, a.corridor, a.length)
+            row = (w.name, stem, a.id, a.u, a.v, a.type, a.corridor, a.length)
             for c, v in zip(cols.values(), row, strict=True):
                 c.append(v)
     return cols
 
 
-def _create_arcs(con: duckdb.DuckDBPyConnection, dp: DataPaths) -> None:
+def _create_arcs(con: duckdb.DuckDBPyConnection, dp: db.Root) -> None:
     """The table ``arcs`` (_ARCS) of the dataset's worlds."""
     con.execute(f"create table arcs ({', '.join(f'{c} {t}' for c, t in _ARCS.items())})")
     cols = _arcs_columns(dp)
@@ -100,17 +119,16 @@ def _create_arcs(con: duckdb.DuckDBPyConnection, dp: DataPaths) -> None:
         con.execute(f"insert into arcs select {values}", cols)
 
 
-def open_readonly(dp: DataPaths) -> duckdb.DuckDBPyConnection:
+def open_readonly(dp: db.Root) -> duckdb.DuckDBPyConnection:
     """db.connect's views over ``dp`` and an ``arcs`` table of its worlds, then external access
-    off and the configuration locked.
+    off and the configuration locked (on a Store root: the views' ``s3://`` folders only).
 
     Paths are made absolute first so that allowed_directories matches what the views read.
     """
-    root = DataPaths(dp.root.resolve())
+    root = dp if isinstance(dp, Store) else DataPaths(dp.root.resolve())
     con = db.connect(root)
     _create_arcs(con, root)
-    dirs = [str(p) + os.sep for p in _table_folders(root)]
-    con.execute("set allowed_directories = $dirs", {"dirs": dirs})
+    con.execute("set allowed_directories = $dirs", {"dirs": _table_folders(root)})
     con.execute("set enable_external_access = false")
     con.execute("set lock_configuration = true")
     return con
@@ -281,9 +299,12 @@ def format_table(result: Result) -> str:
     return "\n".join(out)
 
 
-def output_file(file: Path, dp: DataPaths) -> Path:
+def output_file(file: Path, dp: db.Root) -> Path:
     """``file`` as an answer's destination; UsageError when it is inside the data root (an
-    answer written over a table or the lookup would break every later reader)."""
+    answer written over a table or the lookup would break every later reader; a local file is
+    never inside an object-store root)."""
+    if isinstance(dp, Store):
+        return file
     target = file.resolve()
     root = dp.root.resolve()
     inside = target == root or root in target.parents

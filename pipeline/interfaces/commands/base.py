@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TypeAlias
 
 from pipeline.core import paths
+from pipeline.core.store import Store
 from pipeline.interfaces.args import finite_positive, positive_int, when_arg
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "Subparsers",
     "command",
     "data_paths",
+    "data_root",
     "dump",
     "jobs_option",
     "keyed_report_options",
@@ -47,19 +49,28 @@ def command(
     run: Run | None,
     *,
     reads_data: bool = False,
+    on_store: bool = False,
     description: str | None = None,
 ) -> argparse.ArgumentParser:
     """Add command ``name``: its parser and help line now, ``options(parser)`` when the command
     is given, ``run(args)`` to run it (None: a group whose subcommands run); ``reads_data``:
-    the data root must exist; ``description``: the text its --help opens with."""
+    the data root must exist; ``on_store``: it takes an object-store data root (``s3://``:
+    :func:`data_root`); ``description``: the text its --help opens with."""
     p: argparse.ArgumentParser = sub.add_parser(name, help=help, description=description)
-    p.set_defaults(fn=run, add_options=options, reads_data=reads_data)
+    p.set_defaults(fn=run, add_options=options, reads_data=reads_data, on_store=on_store)
     return p
 
 
 def data_paths(args: argparse.Namespace) -> paths.DataPaths:
     """The folders of the dataset at ``--data``."""
     return paths.DataPaths(Path(args.data))
+
+
+def data_root(args: argparse.Namespace) -> paths.DataPaths | Store:
+    """The dataset at ``--data``: a local root's folders, or the Store of an ``s3://`` root."""
+    from pipeline.core.store import is_url
+
+    return Store(args.data) if is_url(args.data) else data_paths(args)
 
 
 def dump(obj: object) -> str:

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from pipeline.interfaces.args import finite_positive, whole_number
-from pipeline.interfaces.commands.base import Subparsers, command, data_paths
+from pipeline.interfaces.commands.base import Subparsers, command, data_root
 
 __all__ = ["register"]
 
@@ -35,10 +35,10 @@ def _sql_options(p: argparse.ArgumentParser) -> None:
 
 def _run_sql(args: argparse.Namespace) -> int:
     """One query (printed, or written with --csv/--parquet), or the shell when none is given."""
-    from pipeline.formats.versions import pending
+    from pipeline.formats.db import pending
     from pipeline.interfaces import sql_shell
 
-    dp = data_paths(args)
+    dp = data_root(args)
     fmt, file = ("csv", args.csv) if args.csv else ("parquet", args.parquet)
     out = sql_shell.output_file(Path(file), dp) if file else None
     waiting = pending(dp)
@@ -75,9 +75,10 @@ def register(sub: Subparsers) -> None:
         _sql_options,
         _run_sql,
         reads_data=True,
+        on_store=True,
         description="Run read-only SQL over views of every Parquet folder of the dataset at "
-        "--data (traces, steps, beliefs, truth, viterbi, events, recoveries, rejects, costs) and "
-        "a table of the worlds' arcs (arcs). "
+        "--data, a folder or s3://bucket/prefix (traces, steps, beliefs, truth, viterbi, events, "
+        "recoveries, rejects, costs) and a table of the worlds' arcs (arcs). "
         "Without QUERY: an interactive shell reading statements from stdin. Statements that "
         "would write, or read outside the data folders, are refused; so is --csv or --parquet "
         "FILE inside the data root.",
