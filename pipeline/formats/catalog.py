@@ -1,8 +1,13 @@
-"""What a dataset holds: its traces and the compiled model each one was logged under."""
+"""What a dataset holds: its traces and the compiled model each one was logged under.
+
+:func:`dataset_world`, :func:`stored_world` and :func:`scan` read a local root (DataPaths) or an
+object-store root (a Store: the compacted segments through pyarrow on its filesystem, the world
+specs as objects)."""
 
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 
 import orjson
 import polars as pl
@@ -10,7 +15,8 @@ import polars as pl
 from pipeline.core import tables
 from pipeline.core.errors import TraceError, WorldSpecError
 from pipeline.core.paths import DataPaths
-from pipeline.formats import compact
+from pipeline.core.store import Store
+from pipeline.formats import compact, db
 from pipeline.model.clock import DEFAULT_ZONE
 from pipeline.model.pomdp import Model, compile_world
 from pipeline.model.world import Noise, World, parse_world
@@ -44,16 +50,17 @@ _WORLDS: dict[str, World] = {}
 _HEX = frozenset("0123456789abcdef")
 
 
-def stored_world(dp: DataPaths, world_hash: str, origin: str) -> World:
+def stored_world(dp: db.Root, world_hash: str, origin: str) -> World:
     """The world spec stored under its hash by ingest; parsed once per process per text.
 
     Raises TraceError when the hash is not a hex hash (it would name a path), when nothing is
     stored under it, or when what is stored does not give that hash."""
     if not world_hash or not set(world_hash) <= _HEX or len(world_hash) > 64:
         raise TraceError(origin, f"world hash {world_hash[:40]!r} is not a hex hash")
-    path = dp.worlds / f"{world_hash}.yaml"
+    name = f"worlds/{world_hash}.yaml"
+    path = dp.url_of(name) if isinstance(dp, Store) else dp.root / name
     try:
-        text = path.read_text()
+        text = dp.read_bytes(name).decode() if isinstance(dp, Store) else Path(path).read_text()
     except FileNotFoundError as exc:
         raise TraceError(origin, f"world spec {world_hash} not attached or stored") from exc
     except (OSError, UnicodeDecodeError) as exc:
@@ -93,10 +100,11 @@ def row_model(dp: DataPaths, row: dict[str, object]) -> Model:
     return model
 
 
-def dataset_world(dp: DataPaths, name: str | None = None) -> World:
+def dataset_world(dp: db.Root, name: str | None = None) -> World:
     """The world of a dataset's robot traces (the one named, if it holds several)."""
-    if compact.read_version(dp) is None:
-        raise TraceError(dp.root, "no ingested traces: run `sitcost process` first")
+    root = dp if isinstance(dp, Store) else dp.root
+    if db.read_version(dp) is None:
+        raise TraceError(root, "no ingested traces: run `sitcost process` first")
     rows = (
         scan(dp, "traces")
         .filter(pl.col("kind") == "robot")
@@ -109,11 +117,11 @@ def dataset_world(dp: DataPaths, name: str | None = None) -> World:
         rows = rows.filter(pl.col("world") == name)
     if rows.height != 1:
         raise TraceError(
-            dp.root,
+            root,
             f"{rows.height} robot worlds in the dataset "
             f"({', '.join(rows['world'].to_list())}): name one with --world",
         )
-    return stored_world(dp, str(rows["world_hash"][0]), str(dp.root))
+    return stored_world(dp, str(rows["world_hash"][0]), str(root))
 
 
 def ingested_traces(dp: DataPaths) -> list[str]:
@@ -121,12 +129,31 @@ def ingested_traces(dp: DataPaths) -> list[str]:
     return sorted(scan(dp, "traces").select("trace").collect()["trace"].to_list())
 
 
-def scan(dp: DataPaths, table: str) -> pl.LazyFrame:
+def scan(dp: db.Root, table: str) -> pl.LazyFrame:
     """A table of the compacted layer as one lazy frame (an empty one of its schema if it has no
     rows yet)."""
+    if isinstance(dp, Store):
+        return _scan_store(dp, table)
     files = compact.table_files(dp, table)
     if not files:
-        empty = pl.from_arrow(compact.segment_schema(table).empty_table())
-        assert isinstance(empty, pl.DataFrame)
-        return empty.lazy()
+        return _empty(table)
     return pl.scan_parquet(files)
+
+
+def _empty(table: str) -> pl.LazyFrame:
+    empty = pl.from_arrow(compact.segment_schema(table).empty_table())
+    assert isinstance(empty, pl.DataFrame)
+    return empty.lazy()
+
+
+def _scan_store(store: Store, table: str) -> pl.LazyFrame:
+    """scan of an object-store root: a pyarrow dataset of the segments on the Store's
+    filesystem (filters and column choices pushed into the reads)."""
+    import pyarrow.dataset as ds
+
+    v = db.read_version(store)
+    files = [] if v is None else [store.key(f"compact/{f}") for f in v.files(table)]
+    if not files:
+        return _empty(table)
+    data = ds.dataset(files, format="parquet", filesystem=store.pyarrow_fs())
+    return pl.scan_pyarrow_dataset(data)

@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
@@ -45,6 +45,9 @@ from pipeline.core.atomic import replacing, write_atomic
 from pipeline.core.errors import LookupFileError, SchemaError
 from pipeline.model.settings import PRIORS as PRIORS
 from pipeline.model.settings import TrainingSettings as TrainingSettings
+
+if TYPE_CHECKING:
+    from pipeline.core.store import Store
 
 NUMERIC = ("ct_s", "speed_cm_s", "year", "month", "date")
 CATEGORICAL = ("day_of_week", "prior_arc", "goal")
@@ -140,8 +143,14 @@ def _read_table(path: Path) -> tuple[pa.Table, TrainingSettings | None]:
         raise LookupFileError(f"{path}: cost lookup file not found")
     if path.suffix == ".json":
         return _read_json(path)
+    return _read_parquet(path, str(path))
+
+
+def _read_parquet(
+    source: Path | pa.BufferReader, path: str
+) -> tuple[pa.Table, TrainingSettings | None]:
     try:
-        got = pq.read_table(path)
+        got = pq.read_table(source)
     except (OSError, pa.ArrowInvalid) as exc:
         raise LookupFileError(f"{path}: not a readable Parquet cost lookup ({exc})") from exc
     if not got.schema.equals(leaf_schema()):
@@ -235,6 +244,18 @@ class CostLookup:
         p = Path(path)
         table, settings = _read_table(p)
         return cls(table, str(p), settings)
+
+    @classmethod
+    def load_store(cls, store: Store, name: str = "models/costs.parquet") -> CostLookup:
+        """Read the Parquet lookup object ``name`` of an object-store root (one GET: it is
+        small); LookupFileError on any fault, naming its URL."""
+        url = store.url_of(name)
+        try:
+            data = store.read_bytes(name)
+        except FileNotFoundError:
+            raise LookupFileError(f"{url}: cost lookup file not found") from None
+        table, settings = _read_parquet(pa.BufferReader(data), url)
+        return cls(table, url, settings)
 
     def _categorical(self, name: str) -> _Categorical:
         sets = self.table[name].to_list()

@@ -29,6 +29,7 @@ from pipeline.core.atomic import write_json
 from pipeline.core.errors import SchemaError, SitcostError, TraceError
 from pipeline.core.manifest import Manifest, read_manifest, write_manifest
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Store
 from pipeline.formats import db
 from pipeline.formats.catalog import dataset_world, stored_world, trace_model, trace_row, trace_zone
 from pipeline.formats.rosbag import DEFAULT_CONFIG, config_key
@@ -49,7 +50,7 @@ from pipeline.wiring.fingerprint import fingerprint
 
 if TYPE_CHECKING:
     from pipeline.stages.simulate import RoutePlanner
-    from pipeline.stages.train import TrainResult
+    from pipeline.stages.train import TrainOutput, TrainResult
 
 
 STAGES = ("ingest", "viterbi", "traversals")
@@ -453,7 +454,7 @@ def simulate_task(args: tuple[RunSpec, Path, RoutePlanner | None]) -> tuple[str,
 
 
 def train_stage(
-    dp: DataPaths,
+    dp: DataPaths | Store,
     settings: TrainingSettings | None = None,
     world: World | None = None,
     run_query: Callable[..., pl.DataFrame] = db.query,
@@ -464,23 +465,52 @@ def train_stage(
     without ingested traces: the prior is then flat, and recorded so).
 
     The training queries read the compacted layer through ``run_query(dp, name, **params)``
-    (pipeline.formats.db.query here; a cluster runs them on a worker).
+    (pipeline.formats.db.query here; a cluster runs them on a worker). On an object-store root
+    the models are written in a scratch folder and each PUT whole, the lookup last (it is what
+    says a training finished); ``files`` are then the objects' names under the root.
     """
     from pipeline.stages.train import TrainResult, train_all  # scikit-learn: only where needed
 
     s = settings or TrainingSettings()
     events = run_query(dp, "training_set", min_events=1, half_life_days=s.half_life_days)
     counts = run_query(dp, "arc_events", min_events=s.min_events)
-    if s.prior == "pooled" and world is None and dp.traces.is_dir() and events.height:
+    ingested = db.read_version(dp) is not None if isinstance(dp, Store) else dp.traces.is_dir()
+    if s.prior == "pooled" and world is None and ingested and events.height:
         world = dataset_world(dp)
     out = train_all(events, counts, world, s)
-    costs.write_lookup(out.table, dp.costs, dp.models / "costs.json", out.settings)
-    files = [dp.costs, dp.models / "costs.json"]
-    for arc, doc in out.trees.items():
-        files.append(dp.trees / f"arc-{arc}.json")
-        write_json(files[-1], doc)
+    if isinstance(dp, Store):
+        return TrainResult(**vars(out.summary), files=_put_models(dp, out))
+    files = _write_models(dp, out)
     keep = {p.name for p in files}
     for stale in dp.trees.glob("arc-*.json"):  # trees of arcs that lost theirs
         if stale.name not in keep:
             stale.unlink()
     return TrainResult(**vars(out.summary), files=tuple(files))
+
+
+def _write_models(dp: DataPaths, out: TrainOutput) -> list[Path]:
+    """Write a training's lookup (Parquet and JSON) and tree files under ``dp``; the files."""
+    costs.write_lookup(out.table, dp.costs, dp.models / "costs.json", out.settings)
+    files = [dp.costs, dp.models / "costs.json"]
+    for arc, doc in out.trees.items():
+        files.append(dp.trees / f"arc-{arc}.json")
+        write_json(files[-1], doc)
+    return files
+
+
+def _put_models(store: Store, out: TrainOutput) -> tuple[Path, ...]:
+    """The models of :func:`_write_models` written in a scratch folder, each PUT whole; the
+    tree objects of arcs that lost theirs deleted; the lookup PUT last. The names written."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="sitcost-train-") as tmp:
+        scratch = DataPaths(Path(tmp))
+        names = [f.relative_to(scratch.root).as_posix() for f in _write_models(scratch, out)]
+        lookup, rest = names[0], names[1:]
+        for name in rest:
+            store.put(scratch.root / name, name)
+        for stale in store.list("models/trees"):
+            if stale not in rest:
+                store.delete(stale)
+        store.put(scratch.root / lookup, lookup)
+    return tuple(Path(n) for n in names)

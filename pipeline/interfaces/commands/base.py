@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
-from typing import TypeAlias
+from typing import TYPE_CHECKING, TypeAlias
 
 from pipeline.core import paths
 from pipeline.core.store import Store
@@ -23,6 +24,8 @@ __all__ = [
     "dump",
     "jobs_option",
     "keyed_report_options",
+    "load_lookup",
+    "root_lock",
     "merge_into",
     "scheduler_option",
     "situation_options",
@@ -31,6 +34,9 @@ __all__ = [
     "when_option",
     "world_option",
 ]
+
+if TYPE_CHECKING:
+    from pipeline.model.costs import CostLookup
 
 Run = Callable[[argparse.Namespace], int]
 Options = Callable[[argparse.ArgumentParser], None]
@@ -71,6 +77,25 @@ def data_root(args: argparse.Namespace) -> paths.DataPaths | Store:
     from pipeline.core.store import is_url
 
     return Store(args.data) if is_url(args.data) else data_paths(args)
+
+
+def load_lookup(root: paths.DataPaths | Store) -> CostLookup:
+    """The cost lookup of a data root (models/costs.parquet, on a disk or a bucket)."""
+    from pipeline.model.costs import CostLookup
+
+    return CostLookup.load_store(root) if isinstance(root, Store) else CostLookup.load(root.costs)
+
+
+def root_lock(
+    root: paths.DataPaths | Store, what: str, shared: bool = False
+) -> AbstractContextManager[None]:
+    """The data root's lock for a command (pipeline.core.lock.data_lock) on a local root; on an
+    object-store root none is taken yet (the lease of pipeline.core.lease is to come)."""
+    if isinstance(root, Store):
+        return nullcontext()
+    from pipeline.core.lock import data_lock
+
+    return data_lock(root.root, what, shared=shared)
 
 
 def dump(obj: object) -> str:

@@ -8,12 +8,15 @@ import sys
 from dataclasses import asdict
 
 from pipeline.core.errors import UsageError
+from pipeline.core.store import Store
 from pipeline.interfaces.args import positive_int, site_time
 from pipeline.interfaces.commands.base import (
     Subparsers,
     command,
-    data_paths,
+    data_root,
     dump,
+    load_lookup,
+    root_lock,
     scheduler_option,
     situation_options,
     speed_option,
@@ -61,12 +64,11 @@ def _train_options(p: argparse.ArgumentParser) -> None:
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from pipeline.core.lock import data_lock
-    from pipeline.formats.db import lookup_fault
+    from pipeline.formats.db import COSTS, lookup_fault
     from pipeline.model.settings import TrainingSettings
     from pipeline.wiring.shells import train_stage
 
-    dp = data_paths(args)
+    dp = data_root(args)
     settings = TrainingSettings(
         min_events=args.min_events,
         one_se=args.one_se,
@@ -75,12 +77,20 @@ def _run_train(args: argparse.Namespace) -> int:
         folds=args.folds,
         prior=args.prior,
     )
-    with data_lock(dp.root, "sitcost train"):  # never beside a run rewriting events
-        fault = lookup_fault(dp.costs)
-        if fault is not None:  # the views would refuse it; this training writes it again
-            print(f"sitcost train: {dp.costs}: {fault}: replaced", file=sys.stderr)
-            dp.costs.unlink()
+    with root_lock(dp, "sitcost train"):  # never beside a run rewriting events
+        if isinstance(dp, Store):
+            fault = lookup_fault(dp)
+            if fault is not None:  # the views would refuse it; this training writes it again
+                print(f"sitcost train: {dp.url_of(COSTS)}: {fault}: replaced", file=sys.stderr)
+                dp.delete(COSTS)
+        else:
+            fault = lookup_fault(dp.costs)
+            if fault is not None:
+                print(f"sitcost train: {dp.costs}: {fault}: replaced", file=sys.stderr)
+                dp.costs.unlink()
         if args.scheduler:
+            if isinstance(dp, Store):
+                raise UsageError("sitcost train --scheduler: not on an object-store root yet")
             from pipeline.wiring.cluster import train_on_cluster
 
             result = train_on_cluster(dp, args.scheduler, settings)
@@ -99,13 +109,13 @@ def _costs_options(p: argparse.ArgumentParser) -> None:
 
 def _run_costs(args: argparse.Namespace) -> int:
     from pipeline.formats.catalog import dataset_world
-    from pipeline.model.costs import CostLookup, Situation
+    from pipeline.model.costs import Situation
 
-    dp = data_paths(args)
+    dp = data_root(args)
     world = dataset_world(dp, args.world)
     when = site_time(args.when, world.timezone)
     s = Situation(when, args.speed, args.prior_arc, args.goal)
-    got = CostLookup.load(dp.costs).weights(s, sorted(world.arcs))
+    got = load_lookup(dp).weights(s, sorted(world.arcs))
     if args.json:
         doc = {
             "weights": got.weights,
@@ -142,12 +152,11 @@ def _plan_options(p: argparse.ArgumentParser) -> None:
 
 def _run_plan(args: argparse.Namespace) -> int:
     from pipeline.formats.catalog import dataset_world
-    from pipeline.model.costs import CostLookup
     from pipeline.model.planner import Planner
 
     if args.start == args.goal:
         raise UsageError(f"start and goal are both {args.start!r}: nothing to plan")
-    dp = data_paths(args)
+    dp = data_root(args)
     world = dataset_world(dp, args.world)
     for node in (args.start, args.goal):
         if node not in world.nodes:
@@ -157,7 +166,7 @@ def _run_plan(args: argparse.Namespace) -> int:
                 f"{' ...' if len(known) > 12 else ''})"
             )
     when = site_time(args.when, world.timezone)
-    for name, lookup in (("default", None), ("learned", CostLookup.load(dp.costs))):
+    for name, lookup in (("default", None), ("learned", load_lookup(dp))):
         plan = Planner(world, lookup, args.speed).plan(args.start, args.goal, when)
         print(
             f"{name:>8}: {plan.expected_s:7.1f} s expected via arcs {' '.join(map(str, plan.arcs))}"
@@ -174,6 +183,7 @@ def register(sub: Subparsers) -> None:
         _train_options,
         _run_train,
         reads_data=True,
+        on_store=True,
     )
     command(
         sub,
@@ -182,6 +192,7 @@ def register(sub: Subparsers) -> None:
         _costs_options,
         _run_costs,
         reads_data=True,
+        on_store=True,
     )
     command(
         sub,
@@ -190,4 +201,5 @@ def register(sub: Subparsers) -> None:
         _plan_options,
         _run_plan,
         reads_data=True,
+        on_store=True,
     )
