@@ -222,16 +222,16 @@ def write_export(out: Path, world: World, export: LiveExport, speed_cm_s: float)
 
 # ------------------------------------------------------------------------------- the command
 def cmd_windows(args: argparse.Namespace) -> int:
-    from pipeline.core import paths
     from pipeline.formats.catalog import dataset_world
+    from pipeline.interfaces.commands.base import data_root, load_lookup
 
-    dp = paths.DataPaths(Path(args.data))
+    dp = data_root(args)
     world = dataset_world(dp, args.world)
     from pipeline.interfaces.args import site_time
 
     start, end = (site_time(t, world.timezone) for t in (args.start, args.end))
     t0, t1 = clock.utc_ns(start, world.timezone), clock.utc_ns(end, world.timezone)
-    export = export_windows(world, CostLookup.load(dp.costs), t0, t1, args.speed, args.frame)
+    export = export_windows(world, load_lookup(dp), t0, t1, args.speed, args.frame)
     write_export(Path(args.out), world, export, args.speed)
     n = len(export.requests[0]["adjust_edges"]) if export.requests else 0
     print(

@@ -12,7 +12,8 @@ from pipeline.interfaces.commands.base import (
     WHEN_HELP,
     Subparsers,
     command,
-    data_paths,
+    data_root,
+    load_lookup,
     speed_option,
     task_options,
     world_option,
@@ -42,15 +43,15 @@ def _nav2_options(p: argparse.ArgumentParser) -> None:
 def _run_nav2(args: argparse.Namespace) -> int:
     from pipeline.formats.catalog import dataset_world
     from pipeline.interfaces.nav2 import route_graph_geojson, write_route_graph
-    from pipeline.model.costs import CostLookup, Situation
+    from pipeline.model.costs import Situation
 
     missing = [o for o, v in (("--when", args.when), ("--out", args.out)) if v is None]
     if missing:
         raise UsageError(f"nav2: {' and '.join(missing)} required (or: sitcost nav2 windows)")
-    dp = data_paths(args)
+    dp = data_root(args)
     world = dataset_world(dp, args.world)
     s = Situation(site_time(args.when, world.timezone), args.speed, args.prior_arc, args.goal)
-    weights = CostLookup.load(dp.costs).weights(s, sorted(world.arcs)).weights
+    weights = load_lookup(dp).weights(s, sorted(world.arcs)).weights
     graph = route_graph_geojson(world, weights, args.speed, args.frame, args.overridable)
     write_route_graph(Path(args.out), graph)
     n_nodes = sum(f["geometry"]["type"] == "Point" for f in graph["features"])
@@ -72,16 +73,15 @@ def _run_scene(args: argparse.Namespace) -> int:
 
     from pipeline.formats.catalog import dataset_world
     from pipeline.interfaces.nav2 import scene_mcap, scene_messages
-    from pipeline.model.costs import CostLookup
 
-    dp = data_paths(args)
+    dp = data_root(args)
     world = dataset_world(dp, args.world)
     try:
         day = date.fromisoformat(args.day)
     except ValueError:
         raise SitcostError(f"--day {args.day!r} is not YYYY-MM-DD") from None
     msgs = scene_messages(
-        world, CostLookup.load(dp.costs), day, args.every, args.speed, args.goal, args.prior_arc
+        world, load_lookup(dp), day, args.every, args.speed, args.goal, args.prior_arc
     )
     scene_mcap(Path(args.out), world, msgs)
     print(f"wrote {args.out}: {len(msgs)} scenes of {world.name} on {day} ({world.timezone})")
@@ -97,6 +97,7 @@ def register(sub: Subparsers) -> None:
         _nav2_options,
         _run_nav2,
         reads_data=True,
+        on_store=True,
     )
     command(
         sub,
@@ -105,4 +106,5 @@ def register(sub: Subparsers) -> None:
         _scene_options,
         _run_scene,
         reads_data=True,
+        on_store=True,
     )

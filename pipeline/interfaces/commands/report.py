@@ -8,7 +8,7 @@ from pathlib import Path
 
 from pipeline.core import paths
 from pipeline.interfaces.args import site_time, when_arg
-from pipeline.interfaces.commands.base import Subparsers, command, data_paths, world_option
+from pipeline.interfaces.commands.base import Subparsers, command, data_root, world_option
 
 __all__ = ["register"]
 
@@ -39,7 +39,7 @@ def _run_report(args: argparse.Namespace) -> int:
     """Build the report of the dataset at --data into --out."""
     from pipeline.interfaces.report.build import build_report
 
-    dp = data_paths(args)
+    dp = data_root(args)
     situations = args.situations or None
     if situations and any(t.tzinfo is not None for t in situations):
         from pipeline.formats.catalog import dataset_world
@@ -70,6 +70,7 @@ def register(sub: Subparsers) -> None:
         _report_options,
         _run_report,
         reads_data=True,
+        on_store=True,
         description="Write index.html and the pages it links (inline SVG, no "
         "script, no network), from the dataset at --data and the JSON reports.",
     )

@@ -18,6 +18,7 @@ from pathlib import Path
 from pipeline.core import paths
 from pipeline.core.atomic import write_atomic
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Store
 from pipeline.interfaces.report import viewer
 from pipeline.interfaces.report.context import (
     Context,
@@ -27,6 +28,7 @@ from pipeline.interfaces.report.context import (
     open_context,
     read_json,
     report_connection,
+    root_key,
     run,
 )
 from pipeline.interfaces.report.pages.arc import arc_page
@@ -45,7 +47,7 @@ from pipeline.interfaces.report.pages.windows import windows_page
 
 
 def build_report(
-    dp: DataPaths,
+    dp: DataPaths | Store,
     out_dir: Path = paths.REPORTS,
     *,
     situations: Sequence[datetime] | None = None,
@@ -65,7 +67,7 @@ def build_report(
     con = report_connection(dp)
     try:
         ctx = open_context(dp, con, world, situations)
-        return _write_pages(ctx, Path(out_dir), recovery, learning, grid, key or dp.root.name)
+        return _write_pages(ctx, Path(out_dir), recovery, learning, grid, key or root_key(dp))
     finally:
         con.close()
 

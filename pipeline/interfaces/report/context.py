@@ -15,6 +15,7 @@ import polars as pl
 from markupsafe import Markup
 
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Store
 from pipeline.formats import db
 from pipeline.formats.catalog import dataset_world
 from pipeline.interfaces.report.render import missing, notice
@@ -28,7 +29,7 @@ from pipeline.studies.learning.findings import first_weekday
 class Context:
     """What every page builder reads: the dataset, its world, the lookup, one connection."""
 
-    dp: DataPaths
+    dp: DataPaths | Store
     con: duckdb.DuckDBPyConnection
     world: World
     lookup: CostLookup | None
@@ -38,7 +39,7 @@ class Context:
     weights_at: dict[datetime, dict[int, float | None]] = field(default_factory=dict)
 
 
-def report_connection(dp: DataPaths) -> duckdb.DuckDBPyConnection:
+def report_connection(dp: DataPaths | Store) -> duckdb.DuckDBPyConnection:
     """The dataset's views (pipeline.formats.db.connect) on one thread, so float sums add in one order."""
     con = db.connect(dp)
     con.execute("set threads = 1")
@@ -140,13 +141,32 @@ def num_or_none(v: object) -> object:
     return v if isinstance(v, int | float) and not isinstance(v, bool) else None
 
 
-def load_trees(dp: DataPaths) -> dict[int, dict[str, Any]]:
+def load_trees(dp: DataPaths | Store) -> dict[int, dict[str, Any]]:
     """Every tree file (models/trees/arc-<id>.json) by arc id."""
     out: dict[int, dict[str, Any]] = {}
-    for p in sorted(dp.trees.glob("arc-*.json")) if dp.trees.is_dir() else []:
-        doc = orjson.loads(p.read_bytes())
+    for data in _tree_files(dp):
+        doc = orjson.loads(data)
         out[int(doc["arc"])] = doc
     return dict(sorted(out.items()))
+
+
+def _tree_files(dp: DataPaths | Store) -> list[bytes]:
+    if isinstance(dp, Store):
+        names = [n for n in dp.list("models/trees") if n.rsplit("/", 1)[-1].startswith("arc-")]
+        return [dp.read_bytes(n) for n in names if n.endswith(".json")]
+    return (
+        [p.read_bytes() for p in sorted(dp.trees.glob("arc-*.json"))] if dp.trees.is_dir() else []
+    )
+
+
+def root_name(dp: DataPaths | Store) -> str:
+    """The data root as the report names it: its folder, or its URL."""
+    return dp.url if isinstance(dp, Store) else str(dp.root)
+
+
+def root_key(dp: DataPaths | Store) -> str:
+    """The data root's last name: its key in the JSON reports by default."""
+    return dp.url.rsplit("/", 1)[-1] if isinstance(dp, Store) else dp.root.name
 
 
 def dataset_speed_and_day(
@@ -164,7 +184,7 @@ def dataset_speed_and_day(
 
 
 def open_context(
-    dp: DataPaths,
+    dp: DataPaths | Store,
     con: duckdb.DuckDBPyConnection,
     world: str | None = None,
     situations: Sequence[datetime] | None = None,
@@ -174,7 +194,10 @@ def open_context(
     situations drawn (default: :func:`default_situations`)."""
     w = dataset_world(dp, world)
     speed, first_day = dataset_speed_and_day(con, w.timezone)
-    lookup = CostLookup.load(dp.costs) if dp.costs.is_file() else None
+    if isinstance(dp, Store):
+        lookup = CostLookup.load_store(dp, db.COSTS) if dp.exists(db.COSTS) else None
+    else:
+        lookup = CostLookup.load(dp.costs) if dp.costs.is_file() else None
     sits = tuple(situations) if situations else default_situations(w, first_day)
     return Context(dp, con, w, lookup, speed, first_day, sits)
 

@@ -12,14 +12,17 @@ events table (arc, entry and exit), each with its arc's end nodes from the world
 
 Pages are made for a handful of traces: the first VIEWER_TRACES robot traces whose raw file is
 at hand and readable, those the report names first (the implausible ones), then by id. Own traces
-written before the Foxglove channels have none.
+written before the Foxglove channels have none. On an object-store root each of these raw
+traces (and the root's rosbag.yaml) is fetched into a scratch folder while its view is made.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -30,6 +33,7 @@ from mcap.exceptions import McapError
 
 from pipeline.core.errors import SitcostError
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Store
 from pipeline.formats import rosbag
 from pipeline.formats.catalog import scan
 from pipeline.formats.foxglove import read_viz, scene_update
@@ -208,7 +212,7 @@ def _bag_view(path: Path, trace: str, shown: str, world: World, cfg: rosbag.BagC
     )
 
 
-def recovered_events(dp: DataPaths, trace: str, world: World) -> tuple[Recovered, ...]:
+def recovered_events(dp: DataPaths | Store, trace: str, world: World) -> tuple[Recovered, ...]:
     """The trace's recovered traversals (events table), by entry time then event id."""
     ev = (
         scan(dp, "events")
@@ -238,11 +242,44 @@ def recovered_events(dp: DataPaths, trace: str, world: World) -> tuple[Recovered
     return tuple(out)
 
 
-def viewer_traces(dp: DataPaths, world: World, first: Sequence[str] = ()) -> list[TraceView]:
+@contextmanager
+def _raw_folder(dp: DataPaths | Store) -> Iterator[Path]:
+    """The folder that the raw files' stored paths are relative to: the data root, or for an
+    object-store root a scratch folder that :func:`_fetch` fills (removed after)."""
+    if isinstance(dp, DataPaths):
+        yield dp.root
+        return
+    with tempfile.TemporaryDirectory(prefix="sitcost-report-") as tmp:
+        if dp.exists(rosbag.CONFIG_NAME):
+            dp.get(rosbag.CONFIG_NAME, Path(tmp) / rosbag.CONFIG_NAME)
+        yield Path(tmp)
+
+
+def _fetch(dp: Store, name: str, folder: Path) -> None:
+    """Copy the raw object ``name`` (a file, or every object of a rosbag2 folder) into
+    ``folder``; nothing when the store has neither."""
+    if dp.exists(name):
+        dp.get(name, folder / name)
+        return
+    for obj in dp.list(name):
+        if obj.startswith(name.rstrip("/") + "/"):
+            dp.get(obj, folder / obj)
+
+
+def viewer_traces(
+    dp: DataPaths | Store, world: World, first: Sequence[str] = ()
+) -> list[TraceView]:
     """Views of the first VIEWER_TRACES robot traces whose raw file is readable: the project's
     traces with the Foxglove channels, and bags (on ``world``'s map). The traces in ``first``
     come first (in their order), then the others by id."""
-    if not dp.traces.exists():
+    with _raw_folder(dp) as folder:
+        return _views(dp, folder, world, first)
+
+
+def _views(
+    dp: DataPaths | Store, folder: Path, world: World, first: Sequence[str]
+) -> list[TraceView]:
+    if isinstance(dp, DataPaths) and not dp.traces.exists():
         return []
     rank = {t: i for i, t in enumerate(first)}
     rows = (
@@ -260,12 +297,14 @@ def viewer_traces(dp: DataPaths, world: World, first: Sequence[str] = ()) -> lis
     out: list[TraceView] = []
     for trace, shown in rows.iter_rows():
         p = Path(shown)
-        p = p if p.is_absolute() else dp.root / p
+        if isinstance(dp, Store) and not p.is_absolute():
+            _fetch(dp, p.as_posix(), folder)
+        p = p if p.is_absolute() else folder / p
         if not p.exists():
             continue
         try:
             if rosbag.is_bag(p):
-                cfg = cfg or rosbag.load_config(dp.root)
+                cfg = cfg or rosbag.load_config(folder)
                 view: TraceView | None = _bag_view(p, str(trace), str(shown), world, cfg)
             elif p.is_file():
                 view = _trace_view(p, str(trace), str(shown))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import polars as pl
 
-from pipeline.interfaces.report.context import Context, situation_label, tree_arc_ids
+from pipeline.interfaces.report.context import Context, root_name, situation_label, tree_arc_ids
 from pipeline.interfaces.report.render import bullets, join, link, page, para, table
 
 
@@ -67,7 +67,7 @@ def index_page(ctx: Context, worlds: pl.DataFrame, extra: dict[str, str]) -> str
         + table(["", "value"], facts)
         + bullets(items)
         + para(
-            f"Data root: {ctx.dp.root}. Situations: "
+            f"Data root: {root_name(ctx.dp)}. Situations: "
             + "; ".join(situation_label(s) for s in ctx.situations)
             + "."
         )
