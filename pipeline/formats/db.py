@@ -47,6 +47,45 @@ Root: TypeAlias = DataPaths | Store  # a local data root's folders, or an object
 COSTS = "models/costs.parquet"  # the lookup's name under a root (DataPaths.costs)
 
 
+# How long a connection trusts an object's size and tag (DuckDB asks for them ~10 times per
+# file it opens; each is a HEAD request without this memory).
+INFO_SECONDS = 30.0
+
+
+@cache
+def _remembering_fs() -> type:
+    """An s3fs filesystem class that keeps each object's HEAD answer for INFO_SECONDS."""
+    import time
+
+    import s3fs
+
+    class Remembering(s3fs.S3FileSystem):  # type: ignore[misc]
+        def __init__(self, **kwargs: Any) -> None:
+            super().__init__(**kwargs)
+            self._seen: dict[str, tuple[float, dict[str, Any]]] = {}
+
+        async def _info(self, path: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+            plain = not kwargs.get("refresh") and kwargs.get("version_id") is None
+            key = self._strip_protocol(path)
+            now = time.monotonic()
+            hit = self._seen.get(key)
+            if plain and hit is not None and now - hit[0] < INFO_SECONDS:
+                return hit[1]
+            got: dict[str, Any] = await super()._info(path, *args, **kwargs)
+            if plain and got.get("type") == "file":
+                self._seen[key] = (now, got)
+            return got
+
+    return Remembering
+
+
+def register(con: duckdb.DuckDBPyConnection, store: Store) -> None:
+    """Let ``con`` read the store's ``s3://`` objects: a filesystem of its own (the Store's
+    settings, no listings cache) that remembers objects' sizes for INFO_SECONDS."""
+    fs = _remembering_fs()(use_listings_cache=False, skip_instance_cache=True)
+    con.register_filesystem(fs)
+
+
 def read_version(root: Root) -> versions.Version | None:
     """The compacted layer's committed version (pipeline.formats.versions) of either root."""
     if isinstance(root, DataPaths):
@@ -81,7 +120,7 @@ def connect(dp: Root, layer: str = "compacted") -> duckdb.DuckDBPyConnection:
     con = duckdb.connect(":memory:")
     con.execute("set TimeZone = 'UTC'")
     if isinstance(dp, Store):
-        dp.register(con)
+        register(con, dp)
     version = read_version(dp) if layer == "compacted" else None
     for table in PARTITIONED:
         if layer == "compacted":
@@ -134,9 +173,17 @@ def _staging_view(con: duckdb.DuckDBPyConnection, table: str, root: Root) -> Non
     from pipeline.core import tables
     from pipeline.formats import compact
 
+    glob: str | list[str]
     if isinstance(root, Store):
-        glob = root.url_of(f"{table}/trace=*/{tables.PART}")
-        found = any(n.endswith(f"/{tables.PART}") for n in root.list(table))
+        # the partitions of one listing, named one by one: a glob would be listed again by
+        # every query
+        parts = [n.split("/") for n in root.list(table)]
+        glob = [
+            root.url_of("/".join(p))
+            for p in parts
+            if len(p) == 3 and p[1].startswith("trace=") and p[2] == tables.PART
+        ]
+        found = bool(glob)
     else:
         folder = getattr(root, table)
         glob = str(folder / "trace=*" / tables.PART)
@@ -184,7 +231,7 @@ def lookup_fault(file: Path | Store) -> str | None:
     con = duckdb.connect(":memory:")
     try:
         if isinstance(file, Store):
-            file.register(con)
+            register(con, file)
         rel, fault = _open_lookup(con, _lookup_file(file))
     finally:
         con.close()

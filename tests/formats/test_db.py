@@ -112,3 +112,23 @@ def test_a_lookup_that_is_not_the_leaf_table_is_refused_in_one_line(tmp_path: Pa
     with pytest.raises(LookupFileError, match=r"`sitcost train` writes it again$") as err:
         db.connect(dp)
     assert "\n" not in str(err.value) and str(err.value).startswith(f"{dp.costs}: ")
+
+
+# ------------------------------------------------------------------ issue 27: an s3:// root
+def test_the_views_on_a_bucket_answer_as_on_disk(small_dataset: DataPaths, s3_root: str) -> None:
+    from pipeline.core.store import Store
+    from pipeline.interfaces.commands.root import copy_root
+
+    store = Store(s3_root)
+    list(copy_root(small_dataset.root, store))
+    for layer in db.LAYERS:
+        local, remote = db.connect(small_dataset, layer), db.connect(store, layer)
+        for table in (*db.PARTITIONED, "costs", *db.STAGING):
+            sql = f"select * from {table}"
+            assert local.sql(sql).pl().equals(remote.sql(sql).pl()), (layer, table)
+    assert db.read_version(store) == compact.read_version(small_dataset)
+    assert db.pending(store) == 0 and db.lookup_fault(store) is None
+    store.write_bytes(db.COSTS, b"not parquet")
+    assert "not a readable Parquet cost lookup" in str(db.lookup_fault(store))
+    with pytest.raises(LookupFileError, match=f"{store.url_of(db.COSTS)}: not a readable"):
+        db.connect(store)
