@@ -150,10 +150,12 @@ def _scan_store(store: Store, table: str) -> pl.LazyFrame:
     """scan of an object-store root: a pyarrow dataset of the segments on the Store's
     filesystem (filters and column choices pushed into the reads)."""
     import pyarrow.dataset as ds
+    import pyarrow.fs as pafs
 
     v = db.read_version(store)
     files = [] if v is None else [store.key(f"compact/{f}") for f in v.files(table)]
     if not files:
         return _empty(table)
-    data = ds.dataset(files, format="parquet", filesystem=store.pyarrow_fs())
+    fs = pafs.PyFileSystem(pafs.FSSpecHandler(db.reading_fs(store.url)))
+    data = ds.dataset(files, format="parquet", filesystem=fs)
     return pl.scan_pyarrow_dataset(data)

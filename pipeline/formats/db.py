@@ -16,6 +16,7 @@ this process unless a table is empty or a query result is asked for as a frame).
 from __future__ import annotations
 
 import json
+import re
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
@@ -47,14 +48,17 @@ Root: TypeAlias = DataPaths | Store  # a local data root's folders, or an object
 COSTS = "models/costs.parquet"  # the lookup's name under a root (DataPaths.costs)
 
 
-# How long a connection trusts an object's size and tag (DuckDB asks for them ~10 times per
-# file it opens; each is a HEAD request without this memory).
-INFO_SECONDS = 30.0
+# How long a reader trusts a changeable object's size and tag (DuckDB asks for them ~10 times
+# per file it opens; each is a HEAD request without this memory). Compacted segments and leaf
+# indexes are named by their content: never changed, they are remembered for the process.
+INFO_SECONDS = 5.0
+_IMMUTABLE = re.compile(r"/compact/(?:index|[a-z]+)/[0-9a-f]{32,64}\.(?:parquet|json)$")
 
 
 @cache
 def _remembering_fs() -> type:
-    """An s3fs filesystem class that keeps each object's HEAD answer for INFO_SECONDS."""
+    """An s3fs filesystem class that keeps the HEAD answers of objects (:data:`INFO_SECONDS`;
+    a content-named segment for good)."""
     import time
 
     import s3fs
@@ -65,25 +69,32 @@ def _remembering_fs() -> type:
             self._seen: dict[str, tuple[float, dict[str, Any]]] = {}
 
         async def _info(self, path: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
-            plain = not kwargs.get("refresh") and kwargs.get("version_id") is None
+            # (path, bucket, key, refresh, version_id): bucket and key only repeat the path
+            rest = dict(zip(("refresh", "version_id"), args[2:], strict=False)) | kwargs
+            plain = not rest.get("refresh") and rest.get("version_id") is None
             key = self._strip_protocol(path)
             now = time.monotonic()
             hit = self._seen.get(key)
-            if plain and hit is not None and now - hit[0] < INFO_SECONDS:
+            if plain and hit is not None and (now - hit[0] < INFO_SECONDS or hit[0] < 0):
                 return hit[1]
             got: dict[str, Any] = await super()._info(path, *args, **kwargs)
             if plain and got.get("type") == "file":
-                self._seen[key] = (now, got)
+                self._seen[key] = (-1.0 if _IMMUTABLE.search(key) else now, got)
             return got
 
     return Remembering
 
 
+@cache
+def reading_fs(url: str) -> Any:
+    """A filesystem of the store's endpoint for this process's readers (the Store's settings, no
+    listings cache) that remembers objects' sizes and tags (:func:`_remembering_fs`)."""
+    return _remembering_fs()(use_listings_cache=False, skip_instance_cache=True)
+
+
 def register(con: duckdb.DuckDBPyConnection, store: Store) -> None:
-    """Let ``con`` read the store's ``s3://`` objects: a filesystem of its own (the Store's
-    settings, no listings cache) that remembers objects' sizes for INFO_SECONDS."""
-    fs = _remembering_fs()(use_listings_cache=False, skip_instance_cache=True)
-    con.register_filesystem(fs)
+    """Let ``con`` read the store's ``s3://`` objects through a :func:`reading_fs`."""
+    con.register_filesystem(reading_fs(store.url))
 
 
 def read_version(root: Root) -> versions.Version | None:
