@@ -223,3 +223,41 @@ def test_a_malformed_world_file_does_not_stop_sql(small_dataset: DataPaths, tmp_
     got = sitcost_sql(dp, "select count(distinct world_hash) as n from arcs")
     assert got.returncode == 0, got.stderr
     assert "n\n-\n1\n" in got.stdout
+
+
+# ------------------------------------------------------------------ issue 27: an s3:// root
+def test_sql_on_a_bucket_answers_the_rows_of_the_local_root(
+    small_dataset: DataPaths, s3_env: dict[str, str], s3_root: str, tmp_path: Path
+) -> None:
+    from pipeline.core.store import Store
+    from pipeline.interfaces.commands.root import copy_root
+    from tests.s3server import environ_with
+
+    list(copy_root(small_dataset.root, Store(s3_root)))
+    queries = [
+        "select arc, count(*) as n, avg(weight) as w, min(entry_utc) as first from events "
+        "group by arc order by arc",
+        "select * from steps where trace = 'default-0003' order by step",
+        "select corridor, count(*) from arcs group by corridor order by corridor",
+    ]
+    for sql in queries:
+        here = sitcost_sql(small_dataset, sql, "--parquet", str(tmp_path / "here.parquet"))
+        cmd = [sys.executable, "-m", "pipeline.interfaces.cli", "--data", s3_root, "sql", sql]
+        there = subprocess.run(
+            [*cmd, "--parquet", str(tmp_path / "there.parquet")],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            env=environ_with(s3_env),
+            timeout=120,
+            check=False,
+        )
+        assert here.returncode == there.returncode == 0, there.stderr
+        want, got = (pq.read_table(tmp_path / f"{w}.parquet") for w in ("here", "there"))
+        assert want.num_rows > 0 and got.equals(want)
+    con = sql_shell.open_readonly(Store(s3_root))
+    for outside in ("raw/*.mcap", "manifests/ingest/*.json", "../other/steps/x.parquet"):
+        (stmt,) = sql_check.statements(con, f"select * from read_text('{s3_root}/{outside}')")
+        with pytest.raises(QueryRefused, match="only the dataset's"):
+            sql_shell.execute(con, stmt)
+    con.close()

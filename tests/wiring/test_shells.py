@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import asdict
 from pathlib import Path
 
@@ -66,3 +67,31 @@ def test_fewer_trees_remove_stale_tree_files(dp: DataPaths) -> None:
     result = train_stage(dp, TrainingSettings(min_events=200))
     assert sorted(p.name for p in dp.trees.glob("*.json")) == ["arc-12.json", "arc-13.json"]
     assert result.arcs_with_trees == 2
+
+
+def test_training_on_a_bucket_writes_the_models_a_local_training_writes(
+    live_dataset: DataPaths, s3_root: str, tmp_path: Path
+) -> None:
+    from pipeline.core.store import Store
+    from pipeline.interfaces.commands.root import copy_root
+
+    local = DataPaths(tmp_path / "lobby")
+    shutil.copytree(live_dataset.root, local.root)
+    store = Store(s3_root)
+    list(copy_root(local.root, store))  # with the trees of its own training
+    settings = TrainingSettings(min_events=200)  # fewer trees: the others' objects must go
+    here, there = train_stage(local, settings), train_stage(store, settings)
+    assert asdict(there) == {
+        **asdict(here),
+        "files": tuple(p.relative_to(local.root) for p in here.files),
+    }
+    models = {
+        p.relative_to(local.root).as_posix(): p.read_bytes()
+        for p in local.models.rglob("*")
+        if p.is_file()
+    }
+    assert {n: store.read_bytes(n) for n in store.list("models")} == models
+    assert sorted(store.list("models/trees")) == [
+        "models/trees/arc-12.json",
+        "models/trees/arc-13.json",
+    ]
