@@ -179,3 +179,26 @@ def test_plain_nav2_still_needs_when_and_out(
 ) -> None:
     assert main(["--data", str(live_dataset.root), "nav2", "--out", "x.geojson"]) == 2
     assert "--when required" in capsys.readouterr().err
+
+
+def test_windows_and_scenes_of_a_bucket_are_the_local_ones(
+    live_dataset: DataPaths, s3_root: str, tmp_path: Path
+) -> None:
+    from pipeline.core.store import Store
+    from pipeline.interfaces.commands.root import copy_root
+
+    list(copy_root(live_dataset.root, Store(s3_root)))
+    for name, root in (("here", str(live_dataset.root)), ("there", s3_root)):
+        out = tmp_path / name
+        assert main(["--data", root, "nav2", "windows", *WEEK, "--out", str(out / "w")]) == 0
+        when = ["--when", "2024-03-06T12:15", "--out", str(out / "graph.geojson")]
+        assert main(["--data", root, "nav2", *when]) == 0
+        scene = ["--day", "2024-03-06", "--every", "240", "--out", str(out / "day.mcap")]
+        assert main(["--data", root, "scene", *scene]) == 0
+    here = {
+        p.relative_to(tmp_path / "here"): p.read_bytes() for p in (tmp_path / "here").rglob("*.*")
+    }
+    there = {
+        p.relative_to(tmp_path / "there"): p.read_bytes() for p in (tmp_path / "there").rglob("*.*")
+    }
+    assert len(here) == 4 and there == here

@@ -378,3 +378,34 @@ def test_grid_page_shows_the_published_rows_and_the_checks(tmp_path: Path) -> No
     assert "training maps" not in html.split("Parameter choice")[0]  # no episodes, no section
     assert "observant uses {&#39;doubt&#39;: 2.0}: the same" in html  # the search's best
     assert "Decisions per second" in html and "12,345" in html
+
+
+# ------------------------------------------------------------------ issue 27: an s3:// root
+def test_the_report_of_a_bucket_is_the_report_of_its_local_root(
+    trained_small: DataPaths,
+    json_reports: dict[str, Path],
+    report_dir: Path,
+    s3_root: str,
+    tmp_path: Path,
+) -> None:
+    from pipeline.core.store import Store
+    from pipeline.interfaces.commands.root import copy_root
+    from pipeline.interfaces.report.build import build_report
+
+    store = Store(s3_root)
+    list(copy_root(trained_small.root, store))
+    out = tmp_path / "html"
+    build_report(
+        store,
+        out,
+        recovery=json_reports["recovery"],
+        learning=json_reports["learning"],
+        grid=json_reports["grid"],
+        key=trained_small.root.name,
+    )
+    want = {p.name: p.read_bytes() for p in report_dir.iterdir()}
+    got = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert any(n.startswith("trace-") for n in got)  # the viewer fetched raw traces
+    # the one difference: the overview names the data root, a folder or the bucket's URL
+    index = got["index.html"].replace(s3_root.encode(), str(trained_small.root).encode())
+    assert {**got, "index.html": index} == want
