@@ -1,8 +1,9 @@
 """Every path the project reads or writes, in one place.
 
 The data root defaults to ``data/<dataset>`` under the repository and is overridden with the
-``SITCOST_DATA`` environment variable or the ``--data`` option of every command: a path, or a
-``file://`` URL of one (:func:`data_root`).
+``SITCOST_DATA`` environment variable or the ``--data`` option of every command: a path, a
+``file://`` URL of one (:func:`data_root`), or an object-store root ``s3://bucket/prefix``
+(:func:`data_location`).
 """
 
 from __future__ import annotations
@@ -12,13 +13,10 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 from urllib.parse import unquote, urlsplit
 
 from pipeline.core.errors import UsageError
-
-if TYPE_CHECKING:
-    from pipeline.core.store import Store
+from pipeline.core.store import Store, is_url
 
 PACKAGE = Path(__file__).resolve().parents[1]
 REPO = PACKAGE.parent
@@ -82,10 +80,8 @@ def data_root(text: str) -> Path:
 
 
 def data_location(text: str) -> Path | Store:
-    """The data root that ``--data`` names: a :class:`~pipeline.core.store.Store` for an
-    object-store URL (``s3://bucket/prefix``), else the local folder :func:`data_root` reads."""
-    from pipeline.core.store import Store, is_url
-
+    """The data root that ``--data`` or $SITCOST_DATA names: a Store for ``s3://bucket/prefix``,
+    else a local path as :func:`data_root` reads it."""
     return Store(text) if is_url(text) else data_root(text)
 
 

@@ -13,6 +13,7 @@ from typing import Any, NoReturn
 import pipeline
 from pipeline.core import paths
 from pipeline.core.errors import SitcostError, UsageError
+from pipeline.core.store import Store
 from pipeline.grid import cli as grid
 from pipeline.interfaces.commands import (
     data,
@@ -120,14 +121,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     fn: Handler = args.fn
     try:
         root = paths.data_location(args.data)
-        args.data = str(root)  # a file:// URL read as its path; an s3:// root as its URL
-        if not isinstance(root, Path):
-            if not getattr(args, "on_store", False):
+        if isinstance(root, Store):  # args.data stays the URL, the command opens it
+            if not getattr(args, "takes_store", False):
                 raise UsageError(
-                    f"sitcost {args.command}: does not take an object-store data root "
-                    f"({args.data}) yet: give a local folder"
+                    f"sitcost {args.command}: takes a local data root, not {root} "
+                    "(object storage: see docs/object-storage.md)"
                 )
-        elif args.reads_data and not root.is_dir():
+            args.data = root.url
+        else:
+            args.data = str(root)  # a file:// URL read as its path
+        if args.reads_data and isinstance(root, Path) and not root.is_dir():
             raise UsageError(f"{args.data}: no such data root (--data, or $SITCOST_DATA)")
         return fn(args)
     except SitcostError as exc:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeAlias
 
@@ -55,15 +55,13 @@ def command(
     run: Run | None,
     *,
     reads_data: bool = False,
-    on_store: bool = False,
     description: str | None = None,
 ) -> argparse.ArgumentParser:
     """Add command ``name``: its parser and help line now, ``options(parser)`` when the command
     is given, ``run(args)`` to run it (None: a group whose subcommands run); ``reads_data``:
-    the data root must exist; ``on_store``: it takes an object-store data root (``s3://``:
-    :func:`data_root`); ``description``: the text its --help opens with."""
+    the data root must exist; ``description``: the text its --help opens with."""
     p: argparse.ArgumentParser = sub.add_parser(name, help=help, description=description)
-    p.set_defaults(fn=run, add_options=options, reads_data=reads_data, on_store=on_store)
+    p.set_defaults(fn=run, add_options=options, reads_data=reads_data)
     return p
 
 
@@ -89,10 +87,12 @@ def load_lookup(root: paths.DataPaths | Store) -> CostLookup:
 def root_lock(
     root: paths.DataPaths | Store, what: str, shared: bool = False
 ) -> AbstractContextManager[None]:
-    """The data root's lock for a command (pipeline.core.lock.data_lock) on a local root; on an
-    object-store root none is taken yet (the lease of pipeline.core.lease is to come)."""
+    """The data root's lock for a command: pipeline.core.lock.data_lock on a local root, the
+    lease of pipeline.core.lease on an object-store root."""
     if isinstance(root, Store):
-        return nullcontext()
+        from pipeline.core.lease import store_lock
+
+        return store_lock(root, what, shared=shared)
     from pipeline.core.lock import data_lock
 
     return data_lock(root.root, what, shared=shared)

@@ -183,8 +183,7 @@ def register(sub: Subparsers) -> None:
         _train_options,
         _run_train,
         reads_data=True,
-        on_store=True,
-    )
+    ).set_defaults(takes_store=True)
     command(
         sub,
         "costs",
@@ -192,8 +191,7 @@ def register(sub: Subparsers) -> None:
         _costs_options,
         _run_costs,
         reads_data=True,
-        on_store=True,
-    )
+    ).set_defaults(takes_store=True)
     command(
         sub,
         "plan",
@@ -201,5 +199,4 @@ def register(sub: Subparsers) -> None:
         _plan_options,
         _run_plan,
         reads_data=True,
-        on_store=True,
-    )
+    ).set_defaults(takes_store=True)

@@ -97,8 +97,7 @@ def register(sub: Subparsers) -> None:
         _nav2_options,
         _run_nav2,
         reads_data=True,
-        on_store=True,
-    )
+    ).set_defaults(takes_store=True)
     command(
         sub,
         "scene",
@@ -106,5 +105,4 @@ def register(sub: Subparsers) -> None:
         _scene_options,
         _run_scene,
         reads_data=True,
-        on_store=True,
-    )
+    ).set_defaults(takes_store=True)

@@ -70,7 +70,6 @@ def register(sub: Subparsers) -> None:
         _report_options,
         _run_report,
         reads_data=True,
-        on_store=True,
         description="Write index.html and the pages it links (inline SVG, no "
         "script, no network), from the dataset at --data and the JSON reports.",
-    )
+    ).set_defaults(takes_store=True)

@@ -14,7 +14,7 @@ import argparse
 import os
 import sys
 from collections.abc import Iterator
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager
 from pathlib import Path
 
 from pipeline.core import paths
@@ -104,9 +104,12 @@ def copy_root(src: Location, dst: Location) -> Iterator[str]:
 
 
 def _lock(src: Location) -> AbstractContextManager[None]:
-    """A reader's lock on a local source: no run rewrites it while it is copied."""
+    """A reader's lock on the source (its lease on a bucket): no run rewrites it while it is
+    copied."""
     if isinstance(src, Store):
-        return nullcontext()
+        from pipeline.core.lease import store_lock
+
+        return store_lock(src, "sitcost root copy", shared=True)
     from pipeline.core.lock import data_lock
 
     return data_lock(src, "sitcost root copy", shared=True)
@@ -152,5 +155,4 @@ def register(sub: Subparsers) -> None:
         "copy a data root between a folder and a bucket",
         _root_options,
         None,
-        on_store=True,
-    )
+    ).set_defaults(takes_store=True)

@@ -75,11 +75,10 @@ def register(sub: Subparsers) -> None:
         _sql_options,
         _run_sql,
         reads_data=True,
-        on_store=True,
         description="Run read-only SQL over views of every Parquet folder of the dataset at "
         "--data, a folder or s3://bucket/prefix (traces, steps, beliefs, truth, viterbi, events, "
         "recoveries, rejects, costs) and a table of the worlds' arcs (arcs). "
         "Without QUERY: an interactive shell reading statements from stdin. Statements that "
         "would write, or read outside the data folders, are refused; so is --csv or --parquet "
         "FILE inside the data root.",
-    )
+    ).set_defaults(takes_store=True)

@@ -49,4 +49,4 @@ def test_a_command_that_takes_no_bucket_says_so_in_one_line(
     assert main(["--data", s3_root, "eval"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
-    assert err.startswith("sitcost: sitcost eval: does not take an object-store data root")
+    assert err.startswith(f"sitcost: sitcost eval: takes a local data root, not {s3_root}")
