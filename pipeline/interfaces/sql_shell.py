@@ -317,9 +317,17 @@ def output_file(file: Path, dp: db.Root) -> Path:
 
 def _write_result(table: pa.Table, out: Path, fmt: str) -> None:
     """Write an answer as CSV or Parquet (zstd), atomically."""
+    import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
+    if fmt == "csv":
+        nested = [f.name for f in table.schema if pa.types.is_nested(f.type)]
+        if nested:  # CSV has no lists or structs; a Parquet answer keeps them
+            raise QueryFailed(
+                f"--csv: column {nested[0]} is a {table.schema.field(nested[0]).type}, which "
+                "CSV cannot hold: select it as text (col::varchar) or use --parquet"
+            )
     with replacing(out) as tmp:
         if fmt == "csv":
             pacsv.write_csv(table, tmp)

@@ -156,6 +156,9 @@ def test_csv_and_parquet_output(small_dataset: DataPaths, tmp_path: Path) -> Non
         df = pl.read_csv(out) if fmt == "csv" else pl.from_arrow(pq.read_table(out))
         assert isinstance(df, pl.DataFrame) and df.columns == ["arc", "n"] and df.height > 5
         assert f"wrote {df.height} rows" in got.stderr
+    listed = sitcost_sql(small_dataset, "select * from steps", "--csv", str(tmp_path / "s.csv"))
+    assert listed.returncode == 2 and listed.stderr.count("\n") == 1
+    assert "CSV cannot hold" in listed.stderr and not (tmp_path / "s.csv").exists()
 
 
 def test_shell_reads_statements_from_stdin_and_goes_on_after_a_refusal(
