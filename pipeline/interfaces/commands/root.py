@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 from collections.abc import Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
 
 from pipeline.core import paths
-from pipeline.core.atomic import replacing
+from pipeline.core.atomic import replacing, write_atomic
 from pipeline.core.errors import UsageError
 from pipeline.core.store import Store
 from pipeline.interfaces.commands.base import Subparsers, command
@@ -29,6 +30,8 @@ Location = Path | Store
 
 # written last, in this order: what says "finished" lands after what it describes
 _LAST = ("compact/current.json", "models/costs.parquet")
+BATCH = 500  # objects copied concurrently
+BATCH_BYTES = 64 << 20  # bytes held in memory at once
 
 
 def _skipped(name: str) -> bool:
@@ -43,23 +46,26 @@ def _skipped(name: str) -> bool:
     )
 
 
-def _order(name: str) -> tuple[int, str]:
+def _phase(name: str) -> int:
+    """Which of the copy's phases a name is in: 0 every other object, 1 the manifests, 2 the
+    version pointer, 3 the lookup."""
     if name in _LAST:
-        return 2 + _LAST.index(name), name
-    return (1 if name.startswith("manifests/") else 0), name
+        return 2 + _LAST.index(name)
+    return 1 if name.startswith("manifests/") else 0
 
 
-def _names(src: Location) -> list[str]:
-    """The root-relative names of every file or object of a data root, in copy order."""
+def _names(src: Location) -> dict[str, int]:
+    """Every file or object of a data root (root-relative name -> size), sorted."""
     if isinstance(src, Store):
-        found = list(src.list())
+        found = {n: st.size for n, st in src.list().items()}
     else:
-        found = []
+        found = {}
         for top, dirs, files in os.walk(src):
             dirs.sort()
             rel = Path(top).relative_to(src).as_posix()
-            found += [f if rel == "." else f"{rel}/{f}" for f in files]
-    return sorted((n for n in found if not _skipped(n)), key=_order)
+            for f in files:
+                found[f if rel == "." else f"{rel}/{f}"] = (Path(top) / f).stat().st_size
+    return {n: size for n, size in sorted(found.items()) if not _skipped(n)}
 
 
 def _empty(dst: Location) -> bool:
@@ -68,39 +74,66 @@ def _empty(dst: Location) -> bool:
     return not dst.exists() or (dst.is_dir() and not any(dst.iterdir()))
 
 
-def _copy_one(src: Location, dst: Location, name: str) -> None:
-    if isinstance(dst, Store):
-        if isinstance(src, Store):
-            dst.fs.copy(src.key(name), dst.key(name))
-        else:
-            dst.put(src / name, name)
-        return
-    target = dst / name
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with replacing(target) as tmp:
-        if isinstance(src, Store):
-            src.get(name, tmp)
-        else:
-            import shutil
+def _batches(names: list[str], sizes: dict[str, int]) -> Iterator[list[str]]:
+    """Names in groups of at most BATCH objects and BATCH_BYTES bytes (a larger object alone)."""
+    batch: list[str] = []
+    held = 0
+    for name in names:
+        if batch and (len(batch) == BATCH or held + sizes[name] > BATCH_BYTES):
+            yield batch
+            batch, held = [], 0
+        batch.append(name)
+        held += sizes[name]
+    if batch:
+        yield batch
 
-            shutil.copy2(src / name, tmp)  # keeps the mtime that a local index compares
+
+def _copy_batch(src: Location, dst: Location, names: list[str]) -> None:
+    """Copy some objects, concurrently where a bucket is at either end."""
+    from pipeline.core import transfer
+
+    if isinstance(src, Store) and isinstance(dst, Store):
+        dst.fs.copy([src.key(n) for n in names], [dst.key(n) for n in names])
+    elif isinstance(dst, Store):
+        assert isinstance(src, Path)
+        if len(names) == 1:
+            dst.put(src / names[0], names[0])  # (a large object: multipart as s3fs does it)
+        else:
+            transfer.write_many(dst, {n: (src / n).read_bytes() for n in names})
+    elif isinstance(src, Store):
+        if len(names) == 1:  # (a large object: streamed, not held)
+            (dst / names[0]).parent.mkdir(parents=True, exist_ok=True)
+            with replacing(dst / names[0]) as tmp:
+                src.get(names[0], tmp)
+            return
+        for name, data in transfer.read_many(src, names).items():
+            (dst / name).parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(dst / name, data)
+    else:
+        for name in names:
+            (dst / name).parent.mkdir(parents=True, exist_ok=True)
+            with replacing(dst / name) as tmp:
+                shutil.copy2(src / name, tmp)  # keeps the mtime that a local index compares
 
 
 def copy_root(src: Location, dst: Location) -> Iterator[str]:
-    """Copy data root ``src`` into the empty (or absent) ``dst``; yields each name copied.
+    """Copy data root ``src`` into the empty (or absent) ``dst``, phase by phase (every other
+    object, the manifests, the version pointer, the lookup); yields each name copied.
 
     UsageError when ``src`` has nothing or ``dst`` is not empty (a copy never merges two roots).
     """
     if src == dst:
         raise UsageError(f"{src}: source and destination are the same data root")
-    names = _names(src)
-    if not names:
+    sizes = _names(src)
+    if not sizes:
         raise UsageError(f"{src}: no data root there (nothing to copy)")
     if not _empty(dst):
         raise UsageError(f"{dst}: not empty; copy a data root into an empty place")
-    for name in names:
-        _copy_one(src, dst, name)
-        yield name
+    for phase in range(2 + len(_LAST)):
+        names = [n for n in sizes if _phase(n) == phase]
+        for batch in _batches(names, sizes):
+            _copy_batch(src, dst, batch)
+            yield from batch
 
 
 def _lock(src: Location) -> AbstractContextManager[None]:

@@ -33,8 +33,10 @@ def test_a_root_copied_to_a_bucket_and_back_is_the_same_files(
     manifests = [i for i, n in enumerate(copied) if n.startswith("manifests/")]
     assert manifests and max(manifests) < copied.index("compact/current.json")
     assert copied.index("compact/current.json") == len(copied) - 1
+    twin = Store(s3_root + "-twin")  # bucket to bucket: server-side copies
+    list(copy_root(store, twin))
     back = tmp_path / "back"
-    list(copy_root(store, back))
+    list(copy_root(twin, back))
     assert _files(back) == local
 
 
