@@ -58,7 +58,7 @@ def stored_world(dp: db.Root, world_hash: str, origin: str) -> World:
     if not world_hash or not set(world_hash) <= _HEX or len(world_hash) > 64:
         raise TraceError(origin, f"world hash {world_hash[:40]!r} is not a hex hash")
     name = f"worlds/{world_hash}.yaml"
-    path = dp.url_of(name) if isinstance(dp, Store) else dp.root / name
+    path = dp.url_of(name) if isinstance(dp, Store) else str(dp.root / name)
     try:
         text = dp.read_bytes(name).decode() if isinstance(dp, Store) else Path(path).read_text()
     except FileNotFoundError as exc:

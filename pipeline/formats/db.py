@@ -6,9 +6,9 @@ version, named one by one, no glob); ``layer="staging"`` reads the per-trace par
 TIMESTAMP twins ``*_utc`` of the ``*_ns`` columns. Every table gets a view, also when it has no
 rows yet: then an empty relation of that schema, so that a query over a young dataset returns no
 rows instead of failing on a missing table. On an object-store root (a Store) the views read the
-same objects by ``s3://`` URL through the Store's registered filesystem (no download). Paths and
-URLs reach DuckDB as bound parameters, never
-formatted into SQL text; the session time zone is UTC, so timestamps print the same everywhere.
+same objects by ``s3://`` URL through a registered fsspec filesystem (range reads, no download).
+Paths and URLs reach DuckDB as bound parameters, never formatted into SQL text; the session time
+zone is UTC, so timestamps print the same everywhere.
 Opening the compacted layer's views reads JSON and Parquet footers only (no Arrow or Polars in
 this process unless a table is empty or a query result is asked for as a frame).
 """
@@ -87,8 +87,9 @@ def _remembering_fs() -> type:
 
 @cache
 def reading_fs(url: str) -> Any:
-    """A filesystem of the store's endpoint for this process's readers (the Store's settings, no
-    listings cache) that remembers objects' sizes and tags (:func:`_remembering_fs`)."""
+    """The filesystem this process reads the root at ``url`` through (the Store's settings: the
+    endpoint from the environment, no listings cache), remembering its objects' sizes and tags
+    (:func:`_remembering_fs`); one per root, so one root's memory never serves another."""
     return _remembering_fs()(use_listings_cache=False, skip_instance_cache=True)
 
 

@@ -71,10 +71,21 @@ def data_paths(args: argparse.Namespace) -> paths.DataPaths:
 
 
 def data_root(args: argparse.Namespace) -> paths.DataPaths | Store:
-    """The dataset at ``--data``: a local root's folders, or the Store of an ``s3://`` root."""
+    """The dataset at ``--data``: a local root's folders, or the Store of an ``s3://`` root
+    (UsageError when nothing is under it: a missing bucket or a mistyped prefix)."""
+    from pipeline.core.errors import UsageError
     from pipeline.core.store import is_url
 
-    return Store(args.data) if is_url(args.data) else data_paths(args)
+    if not is_url(args.data):
+        return data_paths(args)
+    store = Store(args.data)
+    try:
+        found = store.fs.ls(store.key(""), detail=False)  # one request: the top level
+    except FileNotFoundError:
+        found = []
+    if not found:
+        raise UsageError(f"{store}: no such data root (nothing under it; --data, or $SITCOST_DATA)")
+    return store
 
 
 def load_lookup(root: paths.DataPaths | Store) -> CostLookup:

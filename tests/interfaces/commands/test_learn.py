@@ -50,3 +50,15 @@ def test_a_command_that_takes_no_bucket_says_so_in_one_line(
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert err.startswith(f"sitcost: sitcost eval: takes a local data root, not {s3_root}")
+
+
+def test_a_bucket_prefix_with_nothing_under_it_is_no_data_root(
+    s3_root: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for command in (["costs", *WHEN], ["sql", "select count(*) from events"]):
+        assert main(["--data", s3_root + "-typo", *command]) == 2
+        err = capsys.readouterr().err
+        assert (
+            err
+            == f"sitcost: {s3_root}-typo: no such data root (nothing under it; --data, or $SITCOST_DATA)\n"
+        )
