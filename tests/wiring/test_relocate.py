@@ -171,10 +171,12 @@ def test_data_roots_by_path_or_file_url(tmp_path: Path, capsys: pytest.CaptureFi
         with pytest.raises(UsageError) as got:
             data_root(url)
         assert str(got.value).startswith(f"{url}: ") and says in str(got.value)
-        assert main(["--data", url, "sql", "select 1"]) == 2
+        # a root by URL, for the commands that take one (sql does, eval does not yet)
+        command = ["eval"] if url.startswith("s3:") else ["sql", "select 1"]
+        assert main(["--data", url, *command]) == 2
         err = capsys.readouterr().err
-        if url.startswith("s3:"):  # a root by URL, for the commands that take one
-            says = "sitcost sql: takes a local data root, not s3://bucket/prefix"
+        if url.startswith("s3:"):
+            says = "sitcost eval: takes a local data root, not s3://bucket/prefix"
         assert err.count("\n") == 1 and says in err
 
 
