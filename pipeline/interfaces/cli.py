@@ -15,12 +15,22 @@ from pipeline.core import paths
 from pipeline.core.errors import SitcostError, UsageError
 from pipeline.core.store import Store
 from pipeline.grid import cli as grid
-from pipeline.interfaces.commands import data, learn, nav2, process, report, sql, study, world
+from pipeline.interfaces.commands import (
+    data,
+    learn,
+    nav2,
+    process,
+    report,
+    root,
+    sql,
+    study,
+    world,
+)
 
 __all__ = ["Parser", "build_parser", "main"]
 
 # the groups in the order `sitcost --help` lists their commands
-GROUPS = (data, process, learn, nav2, study, world, report, sql, grid)
+GROUPS = (data, process, learn, nav2, study, world, report, sql, root, grid)
 
 # What `sitcost --help` tells a user (the module docstring is for developers).
 DESCRIPTION = """Learn where and when a robot's routes go slow, from its own execution logs, and
