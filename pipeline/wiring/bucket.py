@@ -29,6 +29,7 @@ from pipeline.wiring.remote import (
     for_store,
     object_key,
     raw_inputs,
+    rekey_store,
     remote_trace_task,
     task_listing,
     trace_of,
@@ -184,6 +185,19 @@ def process_store(
                 flush=True,
             )
         rows, stale = check_store(store, listing, inputs, settings, gone)
+        # copied from another storage: manifests keyed on its raw key, the same content
+        named = {name: t for t, (name, _) in inputs.items()}
+        moved = rekey_store(
+            store, listing, {named[n]: inputs[named[n]] for n, _ in stale}, settings
+        )
+        stale = [(n, force) for n, force in stale if named[n] not in moved]
+        if progress and moved:
+            print(
+                f"{len(moved)} traces copied from another storage, their content unchanged: "
+                "manifests rekeyed, no stage run",
+                file=sys.stderr,
+                flush=True,
+            )
         if progress and len(stale) < len(inputs):
             print(
                 f"{len(inputs) - len(stale)} traces up to date (processed index), "
@@ -204,10 +218,10 @@ def process_store(
 
         got = run_tasks(work) if run_tasks is not None else parallel_map(_task, work, jobs)
         out.extend(report_progress(kept(got), len(stale), t0, progress))
-        fresh = {r[0]: r[3] for r in results if r[3] is not None}
+        fresh = {r[0]: r[3] for r in results if r[3] is not None} | moved
         rows.update(fresh)
         fill_stats(store, rows, fresh, len(listing))
-        if stale or gone or index.INDEX_NAME not in listing:
+        if stale or moved or gone or index.INDEX_NAME not in listing:
             write_index(store, rows.values())
         compact_bucket(store, jobs, progress, mapper=mapper)
     return out

@@ -10,12 +10,17 @@ leaves no manifest for unfinished work, so the next run redoes it. The scratch r
 
 An object's raw key is ``etag:<size>:<ETag>`` (a rosbag2 folder's: ``<name>:<size>:<ETag>`` of
 each file in it), in place of a local file's size and mtime: it changes whenever the bytes do.
+A root copied from another storage (a disk, or a multipart upload) has manifests keyed on the
+other raw key: :func:`rekeyed` finds a trace whose ingest recorded the MD5 that its objects'
+ETags are (a single-part object's ETag is its MD5), whose manifests are otherwise what its
+stages would leave, and gives them this storage's raw key instead of running its stages.
 """
 
 from __future__ import annotations
 
 import hashlib
 import posixpath
+import re
 import shutil
 import tempfile
 from collections.abc import Iterable, Mapping
@@ -23,19 +28,24 @@ from dataclasses import replace
 from functools import cache
 from pathlib import Path
 
-from pipeline.core.manifest import Manifest
+from pipeline.core.errors import SchemaError
+from pipeline.core.manifest import Manifest, manifest_bytes, parse_manifest
 from pipeline.core.paths import DataPaths, safe_trace_id
 from pipeline.core.store import Stat, Store
-from pipeline.core.transfer import delete_many, fetch_many, write_many
+from pipeline.core.transfer import delete_many, fetch_many, read_many, write_many
 from pipeline.formats.db import PARTITIONED
 from pipeline.formats.rosbag.config import CONFIG_NAME
-from pipeline.wiring.shells import STAGES, Result, Settings, run_trace
+from pipeline.wiring import index
+from pipeline.wiring.shells import OUTPUTS, STAGES, Result, Settings, run_trace, settings_keys
 
 __all__ = [
     "RAW",
     "for_store",
+    "object_digest",
     "object_key",
     "raw_inputs",
+    "rekey_store",
+    "rekeyed",
     "remote_trace_task",
     "task_listing",
     "trace_objects",
@@ -86,6 +96,112 @@ def object_key(raw_name: str, objects: dict[str, Stat]) -> str:
         (n[len(prefix) :], st) for n, st in objects.items() if "/" not in n[len(prefix) :]
     )
     return ",".join(f"{n}:{st.size}:{st.tag}" for n, st in direct)
+
+
+_MD5 = re.compile(r"[0-9a-f]{32}")
+
+
+def object_digest(raw_name: str, objects: dict[str, Stat]) -> str | None:
+    """The content digest of an input (shells.raw_digest) its objects' ETags give, or None
+    when one is no MD5 (a multipart upload's ``<md5 of the parts' md5s>-<parts>``)."""
+    if list(objects) == [raw_name]:
+        tag = objects[raw_name].tag.lower()
+        return tag if _MD5.fullmatch(tag) else None
+    prefix = raw_name.rstrip("/") + "/"
+    direct = sorted(
+        (n[len(prefix) :], st.tag.lower())
+        for n, st in objects.items()
+        if "/" not in n[len(prefix) :]
+    )
+    if not all(_MD5.fullmatch(tag) for _, tag in direct):
+        return None
+    return ",".join(f"{n}:{tag}" for n, tag in direct)
+
+
+def _manifest_names(trace: str) -> list[str]:
+    return [f"manifests/{s}/{trace}.json" for s in STAGES]
+
+
+def rekeyed(
+    trace: str,
+    raw_name: str,
+    objects: dict[str, Stat],
+    manifests: Mapping[str, Manifest],
+    settings: Settings,
+    listing: Mapping[str, Stat],
+) -> tuple[index.Row, dict[str, Manifest]] | None:
+    """A trace copied from another storage, up to date but for its raw key: (its index row,
+    stats empty; its manifests by name, keyed on this storage's raw key), or None when it is
+    not one (its stages decide). It is one when its ingest manifest recorded the digest its
+    objects' ETags give (object_digest), every manifest of it is keyed on one other raw key,
+    and with this one in its place they are what shells.process_trace would leave with these
+    ``settings``: each stage's key as it makes it, the outputs of each usable stage and the
+    stored world its later stages read there (``listing``), a fixed point as index_row takes
+    it. ``manifests``: the trace's manifest objects by name (those that exist)."""
+    names = _manifest_names(trace)
+    first = manifests.get(names[0])
+    digest = object_digest(raw_name, objects)
+    tail = f"|{settings.key('ingest')}"
+    if first is None or digest is None or first.digest != digest or not first.key.endswith(tail):
+        return None
+    old, new = first.key[: -len(tail)], object_key(raw_name, objects)
+    if old == new or not all(m.key.startswith(f"{old}|") for m in manifests.values()):
+        return None
+    out = {n: replace(m, key=new + m.key[len(old) :]) for n, m in manifests.items()}
+    world, key, m = "", new + tail, out[names[0]]
+    for stage, name in zip(STAGES, names, strict=True):
+        got = out.get(name)
+        if stage != "ingest":
+            if not m.usable:
+                break
+            if got is None:
+                return None
+            if stage == "viterbi":  # ...|world=<the stored world's hash, or ->|<viterbi's>
+                pre, post = f"{key}|world=", f"|{settings.key(stage)}"
+                if not (got.key.startswith(pre) and got.key.endswith(post)):
+                    return None
+                world = got.key[len(pre) : -len(post)]
+                if world in ("", "missing") or (
+                    world != "-" and index.world_file(world) not in listing
+                ):
+                    return None
+                key = got.key
+            else:
+                key = f"{key}|{settings.key(stage)}"
+                if got.key != key:
+                    return None
+        assert got is not None
+        if got.usable and any(f"{t}/trace={trace}/{_PART}" not in listing for t in OUTPUTS[stage]):
+            return None
+        m = got
+    path = index.world_file(world) if world not in ("", "-") else ""
+    return index.Row(trace, raw_name, new, settings_keys(settings), path, b""), out
+
+
+def rekey_store(
+    store: Store,
+    listing: Mapping[str, Stat],
+    inputs: Mapping[str, tuple[str, dict[str, Stat]]],
+    settings: Settings,
+) -> dict[str, index.Row]:
+    """:func:`rekeyed` of each of these traces (trace id -> (raw name, its objects)) that has
+    an ingest manifest: their manifests are read (concurrently) and those rekeyed PUT again;
+    trace id -> index row (stats empty) of each trace so brought up to date."""
+    todo = {t: v for t, v in inputs.items() if _manifest_names(t)[0] in listing}
+    docs = read_many(store, [n for t in todo for n in _manifest_names(t) if n in listing])
+    rows: dict[str, index.Row] = {}
+    puts: dict[str, bytes] = {}
+    for t, (raw_name, objects) in todo.items():
+        try:
+            ms = {n: parse_manifest(docs[n], n) for n in _manifest_names(t) if n in docs}
+        except SchemaError:
+            continue
+        got = rekeyed(t, raw_name, objects, ms, settings, listing)
+        if got is not None:
+            rows[t] = got[0]
+            puts.update({n: manifest_bytes(m) for n, m in got[1].items()})
+    write_many(store, puts)
+    return rows
 
 
 def for_store(settings: Settings, store: Store) -> Settings:

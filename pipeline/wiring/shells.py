@@ -11,6 +11,7 @@ files; ``simulate_task`` writes one simulated run.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import stat
 import sys
@@ -132,6 +133,20 @@ def file_key(path: Path) -> str:
     return f"{st.st_size}:{st.st_mtime_ns}"
 
 
+def _md5(path: Path) -> str:
+    with path.open("rb") as f:
+        return hashlib.file_digest(f, "md5").hexdigest()
+
+
+def raw_digest(path: Path) -> str:
+    """The content digest an ingest manifest records (Manifest.digest): a file's MD5 (hex); a
+    rosbag2 folder's, each file directly in it as ``<name>:<md5>``, joined by commas (as
+    file_key lists them). A single-part object's ETag is the same MD5 (pipeline.wiring.remote)."""
+    if path.is_dir():
+        return ",".join(f"{p.name}:{_md5(p)}" for p in sorted(path.iterdir()) if p.is_file())
+    return _md5(path)
+
+
 def _fresh(m: Manifest | None, key: str) -> bool:
     return m is not None and m.key == key
 
@@ -157,7 +172,7 @@ def _fail(dp: DataPaths, stage: str, trace: str, file: str, exc: Exception, key:
     return m
 
 
-_OUTPUTS = {
+OUTPUTS = {  # what each stage writes: a usable manifest without them means rerun
     "ingest": ("steps", "beliefs", "traces"),
     "viterbi": ("viterbi",),
     "traversals": ("events", "health"),
@@ -168,7 +183,7 @@ def _outputs_present(dp: DataPaths, m: Manifest) -> bool:
     """A usable manifest's partitions are all there (a removed partition means rerun)."""
     if m.status not in ("ok", "partial"):
         return True
-    return all(tables.partition_file(getattr(dp, t), m.trace).exists() for t in _OUTPUTS[m.stage])
+    return all(tables.partition_file(getattr(dp, t), m.trace).exists() for t in OUTPUTS[m.stage])
 
 
 def _world_print(dp: DataPaths, trace: str) -> str | None:
@@ -299,7 +314,8 @@ def _process_trace(
     """process_trace, and the world print its later stages were keyed with ("" if none)."""
     trace = trace_id(file)
     ran: list[Manifest] = []
-    key = f"{raw_key or file_key(file)}|{settings.key('ingest')}"
+    raw = raw_key or file_key(file)
+    key = f"{raw}|{settings.key('ingest')}"
     m = read_manifest(dp, "ingest", trace)
     # a stage reruns when its key changed, its outputs are gone, or a stage before it reran
     rerun = force or not (_fresh(m, key) and m is not None and _outputs_present(dp, m))
@@ -308,7 +324,10 @@ def _process_trace(
         m = ingest_trace(file, dp, settings.max_inflate)
         # a file removed while it was read is no verdict on it: no key, so it is read again
         final = m.status != "rejected" or file.exists()
-        m = Manifest(m.stage, m.trace, m.status, m.reason, m.rows, key if final else "")
+        digest = raw_digest(file) if final else ""
+        if digest and not raw_key and file_key(file) != raw:  # changed since it was keyed
+            digest = ""
+        m = Manifest(m.stage, m.trace, m.status, m.reason, m.rows, key if final else "", digest)
         write_manifest(dp, m)
         ran.append(m)
         world = _world_print(dp, trace) if m.usable else ""

@@ -1,6 +1,6 @@
 """``sitcost process --data s3://...`` against the real test S3 server: the same Parquet as a
 local run, a second run that does nothing, kill -9 and rerun, two runs at once, a corrupt raw
-object set aside, and a data root copied from a disk to a bucket."""
+object set aside, and a data root copied from a disk to a bucket (up to date there)."""
 
 from __future__ import annotations
 
@@ -181,30 +181,53 @@ def test_a_corrupt_raw_object_is_set_aside(
     assert not [n for n in store.list() if "bad" in n]
 
 
-def test_a_root_copied_from_disk_to_a_bucket(
-    s3_root: str, local_run: DataPaths, capsys: pytest.CaptureFixture[str]
+def test_a_root_copied_from_disk_to_a_bucket_is_up_to_date(
+    s3_root: str, local_run: DataPaths, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Copied with its tables and manifests, every trace's stages run once more (the raw key
-    was the file's size and mtime, it is now the object's ETag), giving the same bytes: no
-    partition is written again and the compacted layer stays the version it was."""
+    """Copied with ``root copy``, no trace's stages run on the bucket: each ingest manifest's
+    MD5 is its raw object's ETag, so the manifests get the bucket's raw key (a few PUTs) and
+    nothing else is written; sql and train answer as on the disk. Copied on to another
+    bucket prefix (server-side copies keep the ETags), the root is up to date there too."""
     store = Store(s3_root)
-    for p in sorted(local_run.root.rglob("*")):
-        if p.is_file():
-            store.put(p, p.relative_to(local_run.root).as_posix())
-    version = store.read_bytes("compact/current.json")
-    parts = {n: st for n, st in store.list().items() if n.endswith("/part-0.parquet")}
+    assert main(["root", "copy", str(local_run.root), s3_root]) == 0
+    capsys.readouterr()
+    before = store.list()
     assert main(["--data", s3_root, "process"]) == 0
-    assert "[6/6]" in capsys.readouterr().err
-    assert store.read_bytes("compact/current.json") == version
-    assert {n: st for n, st in store.list().items() if n.endswith("/part-0.parquet")} == parts
+    err = capsys.readouterr().err
+    assert "6 traces copied from another storage" in err
+    assert "0 stage runs" in err and "[1/" not in err
+    after = store.list()
+    changed = sorted(n for n in after if before.get(n) != after[n])
+    assert sorted(after) == sorted(before)
+    ingest = [f"manifests/ingest/{t}.json" for t in ("default-0001", "default-0002")]
+    assert set(ingest) <= set(changed)
+    assert all(n.startswith("manifests/") and n.endswith((".json", ".parquet")) for n in changed)
     assert_same_as_local(store, local_run)
+    m = orjson.loads(store.read_bytes(ingest[0]))
+    raw = store.stat("raw/default-0001.mcap")
+    assert raw is not None and m["key"].startswith("etag:") and m["digest"] == raw.tag
     assert main(["--data", s3_root, "process"]) == 0
-    assert "6 traces up to date" in capsys.readouterr().err
-    assert main(["--data", s3_root, "compact", "--full"]) == 0  # from every staging object
-    assert '"version": 2' in capsys.readouterr().out
-    again = {**orjson.loads(version), "version": 2}
-    pointer = orjson.dumps(again, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS)
-    assert_same_as_local(store, local_run, pointer)
+    assert "6 traces up to date (processed index), 0 to check" in capsys.readouterr().err
+    assert store.list() == after
+    query = (
+        "select trace, arc, count(*) as n, sum(weight) as w from events group by all order by all"
+    )
+    assert main(["--data", s3_root, "sql", query]) == 0
+    there = capsys.readouterr().out
+    assert main(["--data", str(local_run.root), "sql", query]) == 0
+    assert capsys.readouterr().out == there
+    local = tmp_path / "copy"
+    shutil.copytree(local_run.root, local)
+    assert main(["--data", str(local), "train"]) == 0
+    trained = capsys.readouterr().out
+    assert main(["--data", s3_root, "train"]) == 0
+    assert capsys.readouterr().out == trained
+    assert store.read_bytes("models/costs.parquet") == (local / "models/costs.parquet").read_bytes()
+    twin = s3_root + "-twin"
+    assert main(["root", "copy", s3_root, twin]) == 0
+    assert main(["--data", twin, "process"]) == 0
+    err = capsys.readouterr().err
+    assert "6 traces up to date (processed index), 0 to check" in err and "0 stage runs" in err
 
 
 def test_commands_without_object_storage_refuse_in_one_line(
