@@ -32,6 +32,10 @@ Location = Path | Store
 _LAST = ("compact/current.json", "models/costs.parquet")
 BATCH = 500  # objects copied concurrently
 BATCH_BYTES = 64 << 20  # bytes held in memory at once
+# an object up to this size is uploaded in one PUT (held in memory), so its ETag is its MD5
+# and a processed trace's manifests still match it on the bucket (remote.rekeyed)
+ONE_PUT = 1 << 30
+COPY_OBJECT = 5 << 30  # the largest object one server-side CopyObject makes
 
 
 def _skipped(name: str) -> bool:
@@ -93,11 +97,11 @@ def _copy_batch(src: Location, dst: Location, names: list[str]) -> None:
     from pipeline.core import transfer
 
     if isinstance(src, Store) and isinstance(dst, Store):
-        dst.fs.copy([src.key(n) for n in names], [dst.key(n) for n in names])
+        _server_copy(src, dst, names)
     elif isinstance(dst, Store):
         assert isinstance(src, Path)
-        if len(names) == 1:
-            dst.put(src / names[0], names[0])  # (a large object: multipart as s3fs does it)
+        if len(names) == 1:  # (a large object: one PUT up to ONE_PUT, multipart past it)
+            dst.fs.put_file(str(src / names[0]), dst.key(names[0]), chunksize=ONE_PUT // 2)
         else:
             transfer.write_many(dst, {n: (src / n).read_bytes() for n in names})
     elif isinstance(src, Store):
@@ -114,6 +118,26 @@ def _copy_batch(src: Location, dst: Location, names: list[str]) -> None:
             (dst / name).parent.mkdir(parents=True, exist_ok=True)
             with replacing(dst / name) as tmp:
                 shutil.copy2(src / name, tmp)  # keeps the mtime that a local index compares
+
+
+def _server_copy(src: Store, dst: Store, names: list[str]) -> None:
+    """Server-side copies that keep each object's ETag (the raw key on a bucket): a multipart
+    object part by part as it was made, a single-part one in one CopyObject (s3fs would split
+    one over 150 MiB into parts)."""
+    st = src.stat(names[0]) if len(names) == 1 else None
+    if st is not None and "-" not in st.tag and st.size <= COPY_OBJECT:
+        bucket, key, _ = dst.fs.split_path(dst.key(names[0]))
+        from_bucket, from_key, _ = src.fs.split_path(src.key(names[0]))
+        dst.fs.call_s3(
+            "copy_object",
+            Bucket=bucket,
+            Key=key,
+            CopySource={"Bucket": from_bucket, "Key": from_key},
+        )
+        dst.fs.invalidate_cache(dst.key(names[0]))
+        return
+    keys = [src.key(n) for n in names]
+    dst.fs.copy(keys, [dst.key(n) for n in names], preserve_etag=True)
 
 
 def copy_root(src: Location, dst: Location) -> Iterator[str]:

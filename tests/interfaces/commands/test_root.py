@@ -3,6 +3,7 @@ back is the same files, and stays a data root the commands read."""
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ import pytest
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
 from pipeline.interfaces.cli import main
+from pipeline.interfaces.commands import root
 from pipeline.interfaces.commands.root import copy_root
 
 
@@ -50,3 +52,32 @@ def test_a_copy_never_merges_into_a_root_that_has_data(
     assert err.count("\n") == 1 and "not empty" in err and s3_root in err
     assert main(["root", "copy", str(tmp_path / "none"), s3_root + "x"]) == 2
     assert "no such data root" in capsys.readouterr().err
+
+
+def test_copied_objects_keep_an_etag_that_is_their_md5_or_their_parts(
+    small_raw: Path, s3_root: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each object copied alone (as a large one is): uploaded in one PUT, its ETag is its MD5;
+    copied bucket to bucket, a single-part object keeps it and a multipart one keeps its
+    parts' ETag."""
+    monkeypatch.setattr(root, "BATCH_BYTES", 1)
+    src = tmp_path / "src"
+    (src / "raw").mkdir(parents=True)
+    bags = sorted(small_raw.glob("*.mcap"))[:2]
+    for f in bags:
+        (src / "raw" / f.name).write_bytes(f.read_bytes())
+    store = Store(s3_root)
+    list(copy_root(src, store))
+    tags = {n: st.tag for n, st in store.list().items()}
+    assert tags == {f"raw/{f.name}": hashlib.md5(f.read_bytes()).hexdigest() for f in bags}
+    big = tmp_path / "big.bin"
+    big.write_bytes(bytes(range(256)) * (11 << 12))  # 11 MiB: three 5 MiB parts
+    store.fs.put_file(str(big), store.key("raw/big.mcap"), chunksize=5 << 20)
+    multipart = store.stat("raw/big.mcap")
+    assert multipart is not None and multipart.tag.endswith("-3")
+    twin = Store(s3_root + "-twin")
+    list(copy_root(store, twin))
+    assert {n: st.tag for n, st in twin.list().items()} == {
+        **tags,
+        "raw/big.mcap": multipart.tag,
+    }
