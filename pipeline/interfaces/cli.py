@@ -112,6 +112,40 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# the clients' own errors: a missing credential, an endpoint that does not answer, ...
+_STORAGE_CLIENTS = ("botocore.", "aiobotocore.", "aiohttp.")
+_SECRETS = ("AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN")
+
+
+def _storage_fault(exc: BaseException) -> BaseException | None:
+    """The object-store client's error that ``exc`` is or was raised from, if any."""
+    seen: set[int] = set()
+    at: BaseException | None = exc
+    while at is not None and id(at) not in seen:
+        seen.add(id(at))
+        if any(t.__module__.startswith(_STORAGE_CLIENTS) for t in type(at).__mro__):
+            return at
+        at = at.__cause__ or at.__context__
+    return None
+
+
+def _storage_message(args: argparse.Namespace, fault: BaseException) -> str:
+    """One line naming the s3:// root(s) of the command and the client's fault, with no
+    credential in it (whatever the client's text quotes)."""
+    roots = [
+        v
+        for v in (getattr(args, k, None) for k in ("data", "src", "dst"))
+        if isinstance(v, str) and v.startswith("s3://")
+    ]
+    text = " ".join(str(fault).split()) or type(fault).__name__
+    for name in _SECRETS:
+        secret = os.environ.get(name, "")
+        if len(secret) >= 4:
+            text = text.replace(secret, "***")
+    where = ", ".join(dict.fromkeys(roots)) or "object storage"
+    return f"sitcost: {where}: {type(fault).__name__}: {text} (endpoint and credentials: AWS_*)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -147,6 +181,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("sitcost: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # an object store's client: no credentials, no endpoint, ...
+        fault = _storage_fault(exc)
+        if fault is None:
+            raise
+        print(_storage_message(args, fault), file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -356,3 +356,47 @@ def test_a_world_name_must_be_a_safe_name(
     assert not out.exists()
     code, _ = _run(capsys, "world", "import", str(unsafe), "--name", "my-site", "--out", str(out))
     assert code == 0 and "name: my-site" in out.read_text()
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.parametrize(
+    ("command", "credentials"),
+    [
+        (["process"], False),
+        (["sql", "select 1"], True),
+        (["root", "copy", "s3://bucket/root", "local"], True),
+    ],
+)
+def test_an_unreachable_bucket_or_no_credentials_give_one_line(
+    command: list[str], credentials: bool, tmp_path: Path
+) -> None:
+    """No credentials, or an endpoint on a closed port: one line naming the root and the
+    client's fault, no traceback, no credential."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("AWS_")}
+    env |= {
+        "AWS_ENDPOINT_URL": f"http://127.0.0.1:{_closed_port()}",
+        "AWS_EC2_METADATA_DISABLED": "true",
+    }
+    env |= {"AWS_DEFAULT_REGION": "us-east-1", "HOME": str(tmp_path)}  # no ~/.aws
+    if credentials:
+        env |= {"AWS_ACCESS_KEY_ID": "AKIDTESTKEY", "AWS_SECRET_ACCESS_KEY": "s3cr3t-value"}
+    run = subprocess.run(
+        [sys.executable, "-m", "pipeline.interfaces.cli", "--data", "s3://bucket/root", *command],
+        env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 1 and run.stdout == ""
+    assert run.stderr.count("\n") == 1 and run.stderr.startswith("sitcost: s3://bucket/root: ")
+    fault = "EndpointConnectionError" if credentials else "NoCredentialsError"
+    assert fault in run.stderr
+    assert "s3cr3t" not in run.stderr and "AKIDTESTKEY" not in run.stderr
