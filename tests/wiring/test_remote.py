@@ -4,22 +4,27 @@ bytes, a second call doing nothing, ``force``, a raw object gone."""
 
 from __future__ import annotations
 
+import hashlib
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from pipeline.core.manifest import read_manifest
 from pipeline.core.paths import DataPaths
-from pipeline.core.store import Store
+from pipeline.core.store import Stat, Store
 from pipeline.wiring.remote import (
     for_store,
+    object_digest,
     object_key,
     raw_inputs,
+    rekeyed,
     remote_trace_task,
     trace_of,
 )
 from pipeline.wiring.run import process_traces
-from pipeline.wiring.shells import Settings
+from pipeline.wiring.shells import STAGES, Settings, for_dataset, raw_digest
 from tests.nav2_bags import straight_run
 
 
@@ -86,3 +91,44 @@ def test_the_scratch_root_is_removed(
     _, ran, _, _ = remote_trace_task(s3_root, "raw/bad.mcap", Settings())
     assert [(m.stage, m.status) for m in ran] == [("ingest", "rejected")]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_trace_is_rekeyed_only_with_the_same_bytes_stages_and_outputs(
+    small_dataset: DataPaths,
+) -> None:
+    """rekeyed on a local root's manifests, as a listing of its copy on a bucket would give
+    them: the same content (the raw object's ETag its MD5) gives the bucket's raw key; another
+    content, a multipart ETag, other settings, a partition missing, or keys already the
+    bucket's give None (the stages decide)."""
+    dp, trace = small_dataset, "default-0001"
+    raw = dp.raw / f"{trace}.mcap"
+    name = f"raw/{raw.name}"
+    md5 = hashlib.md5(raw.read_bytes()).hexdigest()
+    assert raw_digest(raw) == md5
+    ms = {f"manifests/{s}/{trace}.json": read_manifest(dp, s, trace) for s in STAGES}
+    manifests = {n: m for n, m in ms.items() if m is not None}
+    listing = {
+        p.relative_to(dp.root).as_posix(): Stat(p.stat().st_size, "0")
+        for p in dp.root.rglob("*")
+        if p.is_file()
+    }
+    objects = {name: Stat(raw.stat().st_size, md5)}
+    settings = for_dataset(Settings(), dp)
+    got = rekeyed(trace, name, objects, manifests, settings, listing)
+    assert got is not None
+    row, out = got
+    new = object_key(name, objects)
+    assert row.raw_key == new and row.raw == name and row.world.startswith("worlds/")
+    old = manifests[f"manifests/ingest/{trace}.json"].key.split("|")[0]
+    assert sorted(out) == sorted(manifests)
+    for n, m in manifests.items():
+        assert out[n] == replace(m, key=new + m.key[len(old) :])
+    assert object_digest(name, {name: Stat(1, md5 + "-2")}) is None
+    for args in (
+        ({name: Stat(1, "0" * 32)}, manifests, settings, listing),
+        ({name: Stat(1, md5 + "-2")}, manifests, settings, listing),
+        (objects, manifests, replace(settings, threshold=0.7), listing),
+        (objects, manifests, settings, {n: st for n, st in listing.items() if "events/" not in n}),
+        (objects, out, settings, listing),
+    ):
+        assert rekeyed(trace, name, *args) is None
