@@ -53,6 +53,7 @@ nav:
       - Reports: reports.md
       - Dask cluster: cluster.md
       - Object storage: object-storage.md
+      - Queries on a bucket: object-storage-queries.md
       - Grid testbed: grid.md
       - Hostile input: hostile-input.md
   - Architecture: architecture.md
