@@ -1,9 +1,14 @@
 """The pipeline on a Dask cluster (dask.distributed): per-trace stages and per-arc tree fits.
 
-One task per trace runs ``pipeline.wiring.shells.trace_task`` on a worker. The worker reads the raw MCAP
-and writes the trace's Parquet partitions and manifests itself, so the data root (and the raw
-files) must be at the same path on every worker: a shared file system. Only the manifests travel
-back to the client. Each task is the same pure function of its trace's files as on one machine,
+One task per trace; the worker reads the trace's inputs and writes its Parquet partitions and
+manifests itself, and only the manifests travel back to the client. On a local data root the
+task is ``pipeline.wiring.shells.trace_task`` and the data root (and the raw files) must be at
+the same path on every worker: a shared file system. On an object-store root
+(``s3://bucket/prefix``) it is ``pipeline.wiring.remote.remote_trace_task``: the scheduler
+passes the store's URL, the raw object's name and the settings, and each worker reads and
+writes the bucket itself (a scratch root of its own, removed after), so the workers share no
+folder with the client or with each other; each needs the AWS_* endpoint and credentials in
+its environment. Each task is the same pure function of its trace's files as on one machine,
 so the outputs are the same bytes, provided the workers run the same versions of the packages
 that write them (checked before anything is submitted, see ``check_workers``).
 
@@ -25,7 +30,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import polars as pl
 
@@ -34,9 +39,10 @@ from pipeline.core.errors import ClusterError
 from pipeline.core.lock import data_lock
 from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Stat, Store
 from pipeline.formats import compact, db
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import fingerprint, index, run, shells
+from pipeline.wiring import fingerprint, index, remote, run, shells
 from pipeline.wiring.shells import STAGES, Settings
 
 try:
@@ -67,7 +73,7 @@ OUTPUT_PACKAGES = (
 )
 # The modules a trace task or a tree fit runs (not the CLI, reports or the grid testbed): these
 # and every pipeline module they import (pipeline.wiring.fingerprint.closure).
-TASK_ROOTS = ("wiring/shells", "stages/train", "formats/compact", "formats/db")
+TASK_ROOTS = ("wiring/shells", "wiring/remote", "stages/train", "formats/compact", "formats/db")
 
 
 def local_workers(scheduler: str) -> int | None:
@@ -153,9 +159,20 @@ def _missing(files: list[str]) -> list[str]:
     return [f for f in files if not os.path.exists(f)]
 
 
-def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
-    """Number of workers; ClusterError if one runs other code or package versions than this
-    process, or cannot see the data root or the raw files."""
+def _unreadable(url: str, name: str) -> str | None:
+    """Why this process cannot read object ``name`` of the store at ``url`` (None: it can)."""
+    try:
+        if Store(url).stat(name) is None:
+            return f"{Store(url).url_of(name)}: no such object"
+    except Exception as exc:  # an endpoint, credential or network fault: say which, in a line
+        return (
+            f"{Store(url).url_of(name)}: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+        )
+    return None
+
+
+def _same_code(client: Client) -> None:
+    """ClusterError if a worker runs other code or package versions than this process."""
     for worker, code in client.run(_code).items():
         if code != CODE:
             raise ClusterError(
@@ -170,8 +187,25 @@ def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
                 f"worker {worker}: {', '.join(diff)}; outputs would differ from "
                 "this machine's, install the same versions on every worker"
             )
-    dp.root.mkdir(parents=True, exist_ok=True)
-    probe = [str(dp.root.resolve())] + [str(f.resolve()) for f in files[:1]]
+
+
+def check_workers(client: Client, root: DataPaths | Store, files: list[Path] | list[str]) -> int:
+    """Number of workers; ClusterError if one runs other code or package versions than this
+    process, or cannot reach the data: on a local root, the root and the raw files at this
+    process's paths; on a store, the first of ``files`` (raw object names) through its own
+    client of the store (nothing of this machine's file system is assumed)."""
+    _same_code(client)
+    if isinstance(root, Store):
+        probes = client.run(_unreadable, root.url, str(files[0])) if files else {}
+        for worker, fault in probes.items():
+            if fault:
+                raise ClusterError(
+                    f"worker {worker}: cannot read {fault} (every worker needs the store's "
+                    "AWS_ENDPOINT_URL and credentials in its environment)"
+                )
+        return len(client.scheduler_info(n_workers=-1)["workers"])
+    root.root.mkdir(parents=True, exist_ok=True)
+    probe = [str(root.root.resolve())] + [str(Path(f).resolve()) for f in files[:1]]
     for worker, missing in client.run(_missing, probe).items():
         if missing:
             raise ClusterError(
@@ -181,6 +215,10 @@ def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
     return len(client.scheduler_info(n_workers=-1)["workers"])
 
 
+def _key(trace: str, parts: list[str]) -> str:
+    return f"sitcost-process-{trace}-{hashlib.sha256('|'.join(parts).encode()).hexdigest()[:16]}"
+
+
 def task_key(dp: DataPaths, file: Path, settings: Settings, force: bool = False) -> str:
     """A trace's task key: its data root, file, file version, the stages' settings and whether
     they all run again (``force``).
@@ -188,45 +226,85 @@ def task_key(dp: DataPaths, file: Path, settings: Settings, force: bool = False)
     The same work submitted twice (a second client, a retry) gets the same key, so the
     scheduler runs it once; a changed file or setting gets a new key.
     """
-    what = "|".join(
-        [
-            str(dp.root.resolve()),
-            str(file.resolve()),
-            shells.file_key(file),
-            *(settings.key(s) for s in STAGES),
-            *(["force"] if force else []),
-        ]
-    )
-    return f"sitcost-process-{trace_id(file)}-{hashlib.sha256(what.encode()).hexdigest()[:16]}"
+    what = [str(dp.root.resolve()), str(file.resolve()), shells.file_key(file)]
+    what += [settings.key(s) for s in STAGES] + (["force"] if force else [])
+    return _key(trace_id(file), what)
 
 
-def _results(futures: dict[Future[Any], Path]) -> Iterator[shells.Result]:
-    """(trace, manifests, seconds, index row) per finished task, in completion order (as shells.trace_task).
+def store_task_key(
+    store: Store, raw_name: str, objects: dict[str, Stat], settings: Settings, force: bool = False
+) -> str:
+    """task_key on an object-store root: the store's URL, the raw input's name and its objects'
+    sizes and ETags (remote.object_key), the settings (with the root's rosbag.yaml), ``force``."""
+    what = [store.url, raw_name, remote.object_key(raw_name, objects), settings.bag_config]
+    what += [settings.key(s) for s in STAGES] + (["force"] if force else [])
+    return _key(remote.trace_of(raw_name, list(objects) != [raw_name]), what)
+
+
+class StoreTask(NamedTuple):
+    """One trace's task on an object-store root: what travels to the worker (``args`` of
+    remote.remote_trace_task: the store's URL, the raw input's name relative to it, the
+    settings, force), its task key, its trace id and the input's URL for messages."""
+
+    args: tuple[str, str, Settings, bool]
+    key: str
+    trace: str
+    shown: str
+
+
+def store_tasks(
+    store: Store,
+    inputs: dict[str, tuple[str, dict[str, Stat]]],
+    stale: list[tuple[str, bool]],
+    settings: Settings,
+) -> list[StoreTask]:
+    """The tasks of the ``stale`` inputs (raw name, force) of a root whose inputs are
+    ``inputs`` (trace -> raw name, its objects: bucket.inputs_of): names and settings only,
+    never a byte of the data nor a path of this machine."""
+    by_name = {name: (t, objects) for t, (name, objects) in inputs.items()}
+    return [
+        StoreTask(
+            (store.url, name, settings, force),
+            store_task_key(store, name, by_name[name][1], settings, force),
+            by_name[name][0],
+            store.url_of(name),
+        )
+        for name, force in stale
+    ]
+
+
+# a submitted task: its trace id and how a message names its input
+Submitted = dict[Future[Any], tuple[str, str]]
+
+
+def _results(futures: Submitted) -> Iterator[shells.Result]:
+    """(trace, manifests, seconds, index row) per finished task, in completion order (as
+    shells.trace_task).
 
     Each result is released once fetched, so that a worker dying later does not make the
     scheduler recompute (and report as up to date) a trace that is already done.
     """
     pending = dict(futures)
     for fut in as_completed(list(pending)):  # type: ignore[no-untyped-call]
-        file = pending.pop(fut)
+        trace, shown = pending.pop(fut)
         try:
             result: shells.Result = fut.result()
         except KilledWorker as exc:
-            result = (
-                trace_id(file),
-                [
-                    Manifest(
-                        "process",
-                        trace_id(file),
-                        "rejected",
-                        f"{file}: set aside, every worker that ran it died ({exc})",
-                    )
-                ],
-                0.0,
-                None,
-            )
+            reason = f"{shown}: set aside, every worker that ran it died ({exc})"
+            result = (trace, [Manifest("process", trace, "rejected", reason)], 0.0, None)
         fut.release()
         yield result
+
+
+def _announce(client: Client, n: int, traces: int, progress: bool) -> None:
+    if progress:
+        link = _dashboard_link(client)
+        print(
+            f"dask: {client.scheduler_info()['address']}, {n} workers, {traces} traces; "
+            f"dashboard {link or 'none (bokeh is not installed on the scheduler)'}",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def process_traces_on_cluster(
@@ -245,15 +323,7 @@ def process_traces_on_cluster(
     with data_lock(dp.root, "sitcost process --scheduler"), dask_client(scheduler) as client:
         gone = run.prune_vanished(dp)
         rows, stale, redo = run.check_index(dp, todo, settings, gone)
-        n = check_workers(client, dp, todo)
-        if progress:
-            link = _dashboard_link(client)
-            print(
-                f"dask: {client.scheduler_info()['address']}, {n} workers, {len(todo)} traces; "
-                f"dashboard {link or 'none (bokeh is not installed on the scheduler)'}",
-                file=sys.stderr,
-                flush=True,
-            )
+        _announce(client, check_workers(client, dp, todo), len(todo), progress)
         tasks = {
             client.submit(
                 shells.trace_task,
@@ -261,7 +331,7 @@ def process_traces_on_cluster(
                 key=task_key(dp, f, settings, f in redo),
                 pure=False,
                 retries=RETRIES,
-            ): f
+            ): (trace_id(f), str(f))
             for f in stale
         }
         done: dict[str, list[Manifest]] = {}
@@ -270,6 +340,53 @@ def process_traces_on_cluster(
         index.write(dp, rows.values())
         out = [m for f in stale for m in done[trace_id(f)]]
         run.compact_tables(dp, progress=progress, mapper=_dask_mapper(client))
+    return out
+
+
+def process_store_on_cluster(
+    store: Store, settings: Settings, scheduler: str, progress: bool = True
+) -> list[Manifest]:
+    """bucket.process_store with one task per stale trace on a Dask cluster: each is
+    remote.remote_trace_task(store URL, raw object name, settings, force) on a worker, which
+    reads and writes the bucket itself; the client holds the root's lease, lists the root,
+    writes the processed index and folds the changes into the compacted layer (its leaves
+    built here and PUT whole). The same objects as one process; the manifests of what ran,
+    in trace order."""
+    from pipeline.core.lease import store_lock
+    from pipeline.wiring import bucket
+
+    with store_lock(store, "sitcost process --scheduler"), dask_client(scheduler) as client:
+        settings = remote.for_store(settings, store)
+        listing = store.list()  # once the lease is held: a waiting run sees the changes
+        inputs = bucket.inputs_of(listing)
+        gone = bucket.prune_store(store, listing, inputs)
+        if progress and gone:
+            print(
+                f"removed the tables of {len(gone)} traces whose raw object is gone: "
+                f"{', '.join(gone[:5])}{' ...' if len(gone) > 5 else ''}",
+                file=sys.stderr,
+                flush=True,
+            )
+        rows, stale = bucket.check_store(store, listing, inputs, settings, gone)
+        names = [name for name, _ in stale] or [name for name, _ in inputs.values()]
+        _announce(client, check_workers(client, store, names[:1]), len(inputs), progress)
+        todo = store_tasks(store, inputs, stale, settings)
+        tasks: Submitted = {
+            client.submit(
+                remote.remote_trace_task, *t.args, key=t.key, pure=False, retries=RETRIES
+            ): (t.trace, t.shown)
+            for t in todo
+        }
+        done: dict[str, list[Manifest]] = {}
+        fresh: dict[str, index.Row] = {}
+        results = shells.indexed(_kept(_results(tasks), done), fresh)
+        shells.report_progress(results, len(stale), time.perf_counter(), progress)
+        rows.update(fresh)
+        bucket.fill_stats(store, rows, fresh)
+        if stale or gone or index.INDEX_NAME not in listing:
+            bucket.write_index(store, rows.values())
+        out = [m for t in todo for m in done[t.trace]]
+        bucket.compact_bucket(store, progress=progress)
     return out
 
 

@@ -13,10 +13,12 @@ import pytest
 from distributed import Client
 
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Store
 from pipeline.wiring import cluster
-from pipeline.wiring.run import Settings
+from pipeline.wiring.run import STAGES, Settings
 from tests.cluster_harness import ExternalCluster, clean_environ, external_cluster
 from tests.s3server import environ_with
+from tests.wiring.test_bucket import _upload_raw, assert_same_as_local
 from tests.wiring.test_cluster import output_files
 
 
@@ -65,3 +67,28 @@ def test_local_root_on_the_external_cluster(
     dp = DataPaths(tmp_path / "cluster")
     cluster.process_traces_on_cluster(dp, files, Settings(), external.address, progress=False)
     assert output_files(dp.root) == output_files(one.root)
+
+
+def _data_files(folder: Path) -> list[str]:
+    """Files under a worker's folder that hold data (a scratch root left behind)."""
+    return [str(p) for p in folder.rglob("*") if p.is_file() and p.suffix in (".parquet", ".mcap")]
+
+
+def test_bucket_on_the_external_cluster_gives_the_local_bytes(
+    small_dataset: DataPaths, s3_root: str, external: ExternalCluster
+) -> None:
+    store = Store(s3_root)
+    _upload_raw(store, small_dataset.raw)
+    ran = cluster.process_store_on_cluster(store, Settings(), external.address, progress=False)
+    assert_same_as_local(store, small_dataset)
+    assert sorted({m.trace for m in ran}) == sorted(
+        f.stem for f in small_dataset.raw.glob("*.mcap")
+    )
+    assert {(m.stage, m.status) for m in ran} <= {(s, "ok") for s in STAGES}
+    for d in external.worker_dirs:  # every scratch root removed: the data is only the bucket
+        assert _data_files(d) == []
+    before = store.list()
+    assert (
+        cluster.process_store_on_cluster(store, Settings(), external.address, progress=False) == []
+    )
+    assert store.list() == before
