@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from distributed import Client
 
+from pipeline.core.errors import ClusterError
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
 from pipeline.wiring import cluster
@@ -92,3 +93,14 @@ def test_bucket_on_the_external_cluster_gives_the_local_bytes(
         cluster.process_store_on_cluster(store, Settings(), external.address, progress=False) == []
     )
     assert store.list() == before
+
+
+def test_a_worker_that_cannot_read_the_store_is_refused(
+    s3_root: str, external: ExternalCluster
+) -> None:
+    store = Store(s3_root)
+    with Client(external.address) as client:  # type: ignore[no-untyped-call]
+        with pytest.raises(ClusterError, match=r"cannot read s3://\S+/raw/none\.mcap: no such"):
+            cluster.check_workers(client, store, ["raw/none.mcap"])
+        store.write_bytes("raw/one.mcap", b"x")
+        assert cluster.check_workers(client, store, ["raw/one.mcap"]) == 2
