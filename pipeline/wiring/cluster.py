@@ -36,13 +36,14 @@ import polars as pl
 
 from pipeline.core import paths
 from pipeline.core.errors import ClusterError
+from pipeline.core.lease import store_lock
 from pipeline.core.lock import data_lock
 from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Stat, Store
 from pipeline.formats import compact, db
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import fingerprint, index, remote, run, shells
+from pipeline.wiring import bucket, fingerprint, index, remote, run, shells
 from pipeline.wiring.shells import STAGES, Settings
 
 try:
@@ -352,9 +353,6 @@ def process_store_on_cluster(
     writes the processed index and folds the changes into the compacted layer (its leaves
     built here and PUT whole). The same objects as one process; the manifests of what ran,
     in trace order."""
-    from pipeline.core.lease import store_lock
-    from pipeline.wiring import bucket
-
     with store_lock(store, "sitcost process --scheduler"), dask_client(scheduler) as client:
         settings = remote.for_store(settings, store)
         listing = store.list()  # once the lease is held: a waiting run sees the changes
@@ -368,6 +366,13 @@ def process_store_on_cluster(
                 flush=True,
             )
         rows, stale = bucket.check_store(store, listing, inputs, settings, gone)
+        if progress and len(stale) < len(inputs):
+            print(
+                f"{len(inputs) - len(stale)} traces up to date (processed index), "
+                f"{len(stale)} to check",
+                file=sys.stderr,
+                flush=True,
+            )
         names = [name for name, _ in stale] or [name for name, _ in inputs.values()]
         _announce(client, check_workers(client, store, names[:1]), len(inputs), progress)
         todo = store_tasks(store, inputs, stale, settings)

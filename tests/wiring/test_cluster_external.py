@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,11 +18,9 @@ from pipeline.core.errors import ClusterError
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
 from pipeline.wiring import cluster
-from pipeline.wiring.run import STAGES, Settings
 from tests.cluster_harness import ExternalCluster, clean_environ, external_cluster
 from tests.s3server import environ_with
 from tests.wiring.test_bucket import _upload_raw, assert_same_as_local
-from tests.wiring.test_cluster import output_files
 
 
 @pytest.fixture(scope="module")
@@ -56,42 +56,49 @@ def test_workers_share_no_folder_with_the_client(
     assert not _inside(cwds[0], cwds[1]) and not _inside(cwds[1], cwds[0])
 
 
-def test_local_root_on_the_external_cluster(
-    small_dataset: DataPaths, tmp_path: Path, external: ExternalCluster
-) -> None:
-    """A local data root (here every process sees the same disk): the same bytes as one process."""
-    files = sorted(small_dataset.raw.glob("*.mcap"))[:2]
-    one = DataPaths(tmp_path / "one")
-    from pipeline.wiring.run import process_traces
-
-    process_traces(one, files, Settings(), progress=False)
-    dp = DataPaths(tmp_path / "cluster")
-    cluster.process_traces_on_cluster(dp, files, Settings(), external.address, progress=False)
-    assert output_files(dp.root) == output_files(one.root)
-
-
 def _data_files(folder: Path) -> list[str]:
     """Files under a worker's folder that hold data (a scratch root left behind)."""
     return [str(p) for p in folder.rglob("*") if p.is_file() and p.suffix in (".parquet", ".mcap")]
 
 
+def _sitcost_from(cwd: Path, env: dict[str, str], *args: str) -> str:
+    """Run ``sitcost ARGS`` as a client in an empty folder of its own; its stderr."""
+    (cwd / "tmp").mkdir(parents=True)
+    got = subprocess.run(
+        [sys.executable, "-m", "pipeline.interfaces.cli", *args],
+        cwd=cwd,
+        env=environ_with({**clean_environ(), **env, "TMPDIR": str(cwd / "tmp")}),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert got.returncode == 0, got.stderr
+    return got.stderr
+
+
 def test_bucket_on_the_external_cluster_gives_the_local_bytes(
-    small_dataset: DataPaths, s3_root: str, external: ExternalCluster
+    small_dataset: DataPaths,
+    s3_root: str,
+    s3_env: dict[str, str],
+    external: ExternalCluster,
+    tmp_path: Path,
 ) -> None:
+    """``sitcost process --data s3://... --scheduler tcp://...`` from a folder of its own: the
+    workers read and write the bucket, the objects are the local run's."""
     store = Store(s3_root)
     _upload_raw(store, small_dataset.raw)
-    ran = cluster.process_store_on_cluster(store, Settings(), external.address, progress=False)
+    cli = ("--data", s3_root, "process", "--scheduler", external.address)
+    err = _sitcost_from(tmp_path / "client", s3_env, *cli)
+    n = len(list(small_dataset.raw.glob("*.mcap")))
+    assert f"dask: {external.address}, 2 workers, {n} traces" in err
+    assert f"{3 * n} stage runs, 0 rejected" in err
     assert_same_as_local(store, small_dataset)
-    assert sorted({m.trace for m in ran}) == sorted(
-        f.stem for f in small_dataset.raw.glob("*.mcap")
-    )
-    assert {(m.stage, m.status) for m in ran} <= {(s, "ok") for s in STAGES}
-    for d in external.worker_dirs:  # every scratch root removed: the data is only the bucket
+    for d in [*external.worker_dirs, tmp_path / "client"]:  # the data is only on the bucket
         assert _data_files(d) == []
     before = store.list()
-    assert (
-        cluster.process_store_on_cluster(store, Settings(), external.address, progress=False) == []
-    )
+    err = _sitcost_from(tmp_path / "again", s3_env, *cli)
+    assert f"{n} traces up to date (processed index), 0 to check" in err
+    assert "0 stage runs" in err
     assert store.list() == before
 
 

@@ -95,10 +95,13 @@ def _run_process(args: argparse.Namespace) -> int:
                 "give no FILES"
             )
         if args.scheduler:
-            raise UsageError(f"sitcost process --scheduler: not yet on an object store ({store})")
-        from pipeline.wiring.bucket import process_store
+            from pipeline.wiring.cluster import process_store_on_cluster
 
-        ran = process_store(store, settings, jobs=args.jobs)
+            ran = process_store_on_cluster(store, settings, args.scheduler)
+        else:
+            from pipeline.wiring.bucket import process_store
+
+            ran = process_store(store, settings, jobs=args.jobs)
     elif args.scheduler:
         from pipeline.wiring.cluster import process_traces_on_cluster
 
