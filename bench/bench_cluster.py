@@ -8,6 +8,13 @@ speed-up of 2 workers over 1, the overhead of 1 worker over jobs=1, the bytes re
 trace, and checks that every output file is byte-identical across the four runs.
 
     .venv/bin/python bench/bench_cluster.py [--traces N] [--work DIR]
+    .venv/bin/python bench/bench_cluster.py --bucket [--traces N]
+
+``--bucket`` runs instead on a data root on a real S3 server (moto's server mode on 127.0.0.1):
+one local process on a local root (the baseline), one local process on the bucket (jobs=1 and
+jobs=2), and an external cluster (``dask scheduler`` and 2 ``dask worker`` processes, each in a
+folder of its own, sharing none with the client) on the bucket; checks that the three bucket
+runs write the same objects and that their Parquet is the local run's.
 
 Scaling to hundreds of workers and object storage (what each task moves, where it will bind):
 
@@ -42,9 +49,11 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(1, str(Path(__file__).parents[1]))  # tests: the S3 server, the external cluster
 from common import machine
 
 from pipeline.core.paths import REPO, DataPaths
+from pipeline.core.store import Store
 from pipeline.model.datasets import load_recipe, runs
 from pipeline.wiring.cluster import dask_client, process_traces_on_cluster
 from pipeline.wiring.run import Settings, process_traces, simulate_dataset
@@ -93,6 +102,91 @@ def timed_cluster(root: Path, files: list[Path], workers: int) -> tuple[float, f
     return t1 - t0, t2 - t1
 
 
+def bucket_objects(store: Store) -> dict[str, bytes]:
+    """Every object of a bucket root but its raw inputs, by name."""
+    return {n: store.read_bytes(n) for n in store.list() if not n.startswith("raw/")}
+
+
+def parquet_files(root: Path) -> dict[str, bytes]:
+    """Every Parquet file of a local root but the processed index (its stats are the files')."""
+    return {
+        k: v
+        for k, v in output_files(root).items()
+        if k.endswith(".parquet") and k != "manifests/processed.parquet"
+    }
+
+
+def bench_bucket(files: list[Path], work: Path, env: dict[str, str]) -> bool:
+    """The --bucket runs on the S3 server ``env`` points at (already in os.environ: a process
+    pool started before would not see it); True when their outputs agree."""
+    import tempfile
+
+    from pipeline.wiring.bucket import process_store
+    from pipeline.wiring.cluster import process_store_on_cluster
+    from tests.cluster_harness import clean_environ, external_cluster
+    from tests.s3server import environ_with, make_bucket
+
+    n = len(files)
+    # the baseline's raw files inside its root, as on the bucket (tables name them relative to it)
+    dp = fresh(work / "local-raw-inside")
+    dp.raw.mkdir(parents=True)
+    for f in files:
+        os.link(f, dp.raw / f.name)
+    t0 = time.perf_counter()
+    process_traces(dp, sorted(dp.raw.iterdir()), Settings(), jobs=1, progress=False)
+    single = time.perf_counter() - t0
+    print(
+        f"local root, one process, jobs=1: {single:7.1f} s  ({n / single:.2f} traces/s)  [baseline]"
+    )
+    runs: dict[str, Store] = {}
+    times: dict[str, float] = {}
+
+    def bucket(name: str) -> Store:
+        make_bucket(env, name)
+        store = runs[name] = Store(f"s3://{name}/root")
+        for f in files:
+            store.put(f, f"raw/{f.name}")
+        return store
+
+    for jobs in (1, 2):
+        store = bucket(f"bench-jobs-{jobs}")
+        t0 = time.perf_counter()
+        process_store(store, Settings(), jobs=jobs, progress=False)
+        times[f"jobs={jobs}"] = t = time.perf_counter() - t0
+        print(f"bucket, one process, jobs={jobs}:   {t:7.1f} s  ({n / t:.2f} traces/s)")
+    base = Path(tempfile.mkdtemp(prefix="sitcost-bench-dask-"))
+    try:
+        t0 = time.perf_counter()
+        with external_cluster(base, environ_with({**clean_environ(), **env})) as c:
+            start = time.perf_counter() - t0
+            store = bucket("bench-dask-2")
+            t0 = time.perf_counter()
+            process_store_on_cluster(store, Settings(), c.address, progress=False)
+            times["dask"] = t = time.perf_counter() - t0
+        print(
+            f"bucket, external dask, 2 workers: {t:7.1f} s  ({n / t:.2f} traces/s), "
+            f"cluster start {start:.1f} s"
+        )
+    finally:
+        shutil.rmtree(base, ignore_errors=True)
+    print(f"2 dask workers on the bucket vs the local baseline:   {single / times['dask']:.2f}x")
+    print(
+        f"2 dask workers vs one process jobs=1, both on the bucket: {times['jobs=1'] / times['dask']:.2f}x"
+    )
+    print(
+        f"2 dask workers vs one process jobs=2, both on the bucket: {times['jobs=2'] / times['dask']:.2f}x"
+    )
+    got = {name: bucket_objects(s) for name, s in runs.items()}
+    want = got["bench-jobs-1"]
+    same = all(g == want for g in got.values())
+    local = parquet_files(dp.root)
+    like_local = {k: v for k, v in want.items() if k in local} == local
+    print(f"the three bucket runs wrote the same objects ({len(want)}): {same}")
+    print(f"their Parquet objects are the local run's ({len(local)} files): {like_local}")
+    print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    return same and like_local
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--traces", type=int, default=60, help="first N of the 651 paper traces")
@@ -108,13 +202,28 @@ def main() -> int:
         default=None,
         help="folder of paper MCAP traces, missing ones simulated (<work>/raw)",
     )
+    ap.add_argument(
+        "--bucket", action="store_true", help="on a real S3 server, with an external cluster"
+    )
     args = ap.parse_args()
+    if args.bucket:
+        from tests.s3server import s3_server
+
+        with s3_server() as env:
+            os.environ.update(env)
+            return run(args, env)
+    return run(args, None)
+
+
+def run(args: argparse.Namespace, env: dict[str, str] | None) -> int:
     files = raw_files(args.traces, args.raw or args.work / "raw")
     n = len(files)
     print(machine())
     print(
         f"dataset: paper, first {n} of 651 traces, {sum(f.stat().st_size for f in files) / n / 1e6:.2f} MB MCAP per trace"
     )
+    if env is not None:
+        return 0 if bench_bucket(files, args.work, env) else 1
 
     single1 = timed_single(args.work / "single-1", files, 1)
     print(f"single machine, jobs=1:   {single1:7.1f} s  ({n / single1:.2f} traces/s)  [baseline]")

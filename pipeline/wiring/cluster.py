@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib.metadata
-import importlib.util
 import os
 import sys
 import time
@@ -116,13 +115,13 @@ def dask_client(scheduler: str) -> Iterator[Client]:
         yield client
 
 
-def _has_bokeh() -> bool:
-    return importlib.util.find_spec("bokeh") is not None
-
-
 def _dashboard_link(client: Client) -> str | None:
-    """The scheduler's dashboard URL, or None when it has none (bokeh not installed there)."""
-    if not client.run_on_scheduler(_has_bokeh):  # type: ignore[no-untyped-call]
+    """The scheduler's dashboard URL, or None when it has none (bokeh not installed there).
+
+    Asked with a function of the standard library: the scheduler needs no sitcost install."""
+    try:
+        client.run_on_scheduler(importlib.metadata.version, "bokeh")  # type: ignore[no-untyped-call]
+    except importlib.metadata.PackageNotFoundError:
         return None
     try:
         link = client.dashboard_link
