@@ -8,19 +8,29 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
+import cloudpickle
+import orjson
 import pytest
 from distributed import Client
+from distributed.diagnostics.plugin import WorkerPlugin
 
 from pipeline.core.errors import ClusterError
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
 from pipeline.wiring import cluster
+from pipeline.wiring.run import STAGES, Settings
 from tests.cluster_harness import ExternalCluster, clean_environ, external_cluster
 from tests.s3server import environ_with
 from tests.wiring.test_bucket import _upload_raw, assert_same_as_local
+
+# Workers unpickle the kill plugin by value: this module is not importable in their processes.
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 
 @pytest.fixture(scope="module")
@@ -111,3 +121,69 @@ def test_a_worker_that_cannot_read_the_store_is_refused(
             cluster.check_workers(client, store, ["raw/none.mcap"])
         store.write_bytes("raw/one.mcap", b"x")
         assert cluster.check_workers(client, store, ["raw/one.mcap"]) == 2
+
+
+class KillMidWriteBack(WorkerPlugin):
+    """Kills its worker process (once: a marker object on the bucket says so) while the chosen
+    trace's outputs go up: after its first partition object, before its manifests."""
+
+    name = "kill-mid-write-back"
+
+    def __init__(self, url: str, trace: str) -> None:
+        self.url, self.trace = url, trace
+
+    def transition(self, key: Any, start: str, finish: str, **kwargs: Any) -> None:
+        mine = finish == "executing" and str(key).startswith(f"sitcost-process-{self.trace}-")
+        if mine and Store(self.url).create(f"test-killed/{self.trace}", b""):
+            threading.Thread(target=self._kill, daemon=True).start()
+
+    def _kill(self) -> None:
+        store = Store(self.url)
+        while not store.list(f"beliefs/trace={self.trace}/"):
+            time.sleep(0.005)
+        os._exit(1)
+
+
+def _trace_objects(names: dict[str, bytes], trace: str) -> dict[str, bytes | dict[str, object]]:
+    """A trace's partitions (bytes) and manifests (but their raw keys) among ``names``."""
+    out: dict[str, bytes | dict[str, object]] = {}
+    for n, data in names.items():
+        if n.startswith("manifests/") and n.endswith(f"/{trace}.json"):
+            doc = orjson.loads(data)
+            doc.pop("key")
+            out[n] = doc
+        elif f"/trace={trace}/" in n:
+            out[n] = data
+    return out
+
+
+def test_a_worker_killed_mid_write_back_loses_nothing(
+    small_dataset: DataPaths, s3_root: str, external: ExternalCluster
+) -> None:
+    store = Store(s3_root)
+    files = sorted(small_dataset.raw.glob("*.mcap"))[:2]
+    for f in files:
+        store.put(f, f"raw/{f.name}")
+    victim = files[1].stem
+    with Client(external.address) as client:  # type: ignore[no-untyped-call]
+        pids = set(client.run(os.getpid).values())
+        client.register_plugin(KillMidWriteBack(s3_root, victim))
+        try:
+            ran = cluster.process_store_on_cluster(store, Settings(), external.address, False)
+        finally:
+            client.unregister_worker_plugin(KillMidWriteBack.name)
+        client.wait_for_workers(2, timeout=120)  # the nanny restarted the dead one
+        assert len(pids & set(client.run(os.getpid).values())) == 1  # one worker is new
+    assert store.exists(f"test-killed/{victim}")
+    # the rerun on another worker did the whole trace: its stages ran and wrote the local bytes
+    assert [m.stage for m in ran if m.trace == victim] == list(STAGES)
+    local = {
+        p.relative_to(small_dataset.root).as_posix(): p.read_bytes()
+        for p in small_dataset.root.rglob("*")
+        if p.is_file()
+    }
+    bucket = {n: store.read_bytes(n) for n in store.list()}
+    for f in files:
+        want = _trace_objects(local, f.stem)
+        assert sum(n.startswith("manifests/") for n in want) == len(STAGES)
+        assert _trace_objects(bucket, f.stem) == want
