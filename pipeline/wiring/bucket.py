@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from pipeline.core.errors import UsageError
 from pipeline.core.lease import store_lock
 from pipeline.core.manifest import Manifest
 from pipeline.core.store import Stat, Store
+from pipeline.core.tables import PART
+from pipeline.core.transfer import delete_many, stat_many, write_many
 from pipeline.core.workers import parallel_map
 from pipeline.formats import compact
 from pipeline.formats.compact_remote import compact_store
@@ -34,6 +36,8 @@ from pipeline.wiring.run import local_mapper
 from pipeline.wiring.shells import STAGES, Result, Settings, report_progress, settings_keys
 
 __all__ = [
+    "Tasks",
+    "Work",
     "check_store",
     "compact_bucket",
     "fill_stats",
@@ -44,8 +48,13 @@ __all__ = [
     "write_index",
 ]
 
-# past this many changed traces, one listing of the root is cheaper than a HEAD per object
-_HEADS = 50
+Work = tuple[str, str, Settings, bool]  # remote_trace_task's arguments: url, raw name, ...
+Tasks = Callable[[list[Work]], Iterable[Result]]
+
+
+# a listing page holds _PAGE objects; past _HEADS HEAD requests a page, list the root instead
+_PAGE = 1000
+_HEADS = 20
 
 
 def inputs_of(listing: dict[str, Stat]) -> dict[str, tuple[str, dict[str, Stat]]]:
@@ -80,12 +89,10 @@ def prune_store(store: Store, listing: dict[str, Stat], present: Iterable[str]) 
     """Remove the partitions and manifests of every trace whose raw input is gone (its id is
     not in ``present``), its dirty mark put first; returns their ids."""
     gone = sorted(_traces_in(listing) - set(present))
-    for t in gone:
-        store.write_bytes(f"compact/dirty/{t}", b"")
-        for table in PARTITIONED:
-            store.delete(f"{table}/trace={t}/part-0.parquet")
-        for stage in STAGES:
-            store.delete(f"manifests/{stage}/{t}.json")
+    write_many(store, {f"compact/dirty/{t}": b"" for t in gone})
+    parts = [f"{table}/trace={t}/{PART}" for t in gone for table in PARTITIONED]
+    delete_many(store, [n for n in parts if n in listing])
+    delete_many(store, [f"manifests/{s}/{t}.json" for t in gone for s in STAGES])
     return gone
 
 
@@ -126,15 +133,18 @@ def check_store(
     return rows, stale
 
 
-def fill_stats(store: Store, rows: dict[str, index.Row], traces: Iterable[str]) -> None:
+def fill_stats(
+    store: Store, rows: dict[str, index.Row], traces: Iterable[str], objects: int = 0
+) -> None:
     """Give the rows of ``traces`` (as remote_trace_task returned them, no stats) the stats of
-    their objects now: a HEAD per object for a few traces, else one listing of the root."""
+    their objects now: a HEAD per object (concurrent), or one listing of the root when that
+    takes fewer requests (``objects``: about how many the root holds)."""
     todo = [t for t in traces if t in rows]
     if not todo:
         return
-    if len(todo) <= _HEADS:
-        names = {n for t in todo for n in index.object_names(t, rows[t].world)}
-        listing = {n: st for n in sorted(names) if (st := store.stat(n)) is not None}
+    names = [n for t in todo for n in index.object_names(t, rows[t].world)]
+    if len(names) <= _HEADS * (1 + objects // _PAGE):
+        listing = stat_many(store, names)
     else:
         listing = store.list()
     check = index.StoreChecker(listing)
@@ -142,15 +152,22 @@ def fill_stats(store: Store, rows: dict[str, index.Row], traces: Iterable[str]) 
         rows[t] = rows[t]._replace(stats=check.stats(t, rows[t].world))
 
 
-def _task(args: tuple[str, str, Settings, bool]) -> Result:
+def _task(args: Work) -> Result:
     return remote_trace_task(*args)
 
 
 def process_store(
-    store: Store, settings: Settings, jobs: int = 1, progress: bool = True
+    store: Store,
+    settings: Settings,
+    jobs: int = 1,
+    progress: bool = True,
+    run_tasks: Tasks | None = None,
+    mapper: compact.Mapper | None = None,
 ) -> list[Manifest]:
     """run.process_traces on an object-store root: every input under raw/, ``jobs`` local
-    worker processes, then the compaction on the bucket."""
+    worker processes, then the compaction on the bucket. ``run_tasks(work)``: the results of
+    remote_trace_task(*w) for each w, in any order (default: ``jobs`` local processes; a
+    cluster's workers); ``mapper``: the segment writes' (run.local_mapper(jobs))."""
     out: list[Manifest] = []
     with store_lock(store, "sitcost process"):
         settings = for_store(settings, store)
@@ -181,22 +198,27 @@ def process_store(
                 results.append(r)
                 yield r
 
-        out.extend(report_progress(kept(parallel_map(_task, work, jobs)), len(stale), t0, progress))
+        got = run_tasks(work) if run_tasks is not None else parallel_map(_task, work, jobs)
+        out.extend(report_progress(kept(got), len(stale), t0, progress))
         fresh = {r[0]: r[3] for r in results if r[3] is not None}
         rows.update(fresh)
-        fill_stats(store, rows, fresh)
+        fill_stats(store, rows, fresh, len(listing))
         if stale or gone or index.INDEX_NAME not in listing:
             write_index(store, rows.values())
-        compact_bucket(store, jobs, progress)
+        compact_bucket(store, jobs, progress, mapper=mapper)
     return out
 
 
 def compact_bucket(
-    store: Store, jobs: int = 1, progress: bool = True, full: bool = False
+    store: Store,
+    jobs: int = 1,
+    progress: bool = True,
+    full: bool = False,
+    mapper: compact.Mapper | None = None,
 ) -> compact.Result:
-    """compact_remote.compact_store with the segment writes on ``jobs`` local processes; one
-    line on stderr when it committed a version (as run.compact_tables)."""
-    res = compact_store(store, full=full, mapper=local_mapper(jobs))
+    """compact_remote.compact_store with the segment writes on ``jobs`` local processes (or
+    ``mapper``); one line on stderr when it committed a version (as run.compact_tables)."""
+    res = compact_store(store, full=full, mapper=mapper or local_mapper(jobs))
     if progress and res.version is not None:
         print(
             f"compacted {res.changed} changed traces: version {res.version}, "

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import TypeAlias
+from typing import TYPE_CHECKING, TypeAlias
 
 from pipeline.core import paths
+from pipeline.core.store import Store
 from pipeline.interfaces.args import finite_positive, positive_int, when_arg
 
 __all__ = [
@@ -18,10 +20,13 @@ __all__ = [
     "Subparsers",
     "command",
     "data_paths",
+    "data_root",
     "dump",
     "jobs_option",
     "keyed_report_options",
+    "load_lookup",
     "merge_into",
+    "root_lock",
     "scheduler_option",
     "situation_options",
     "speed_option",
@@ -29,6 +34,9 @@ __all__ = [
     "when_option",
     "world_option",
 ]
+
+if TYPE_CHECKING:
+    from pipeline.model.costs import CostLookup
 
 Run = Callable[[argparse.Namespace], int]
 Options = Callable[[argparse.ArgumentParser], None]
@@ -60,6 +68,34 @@ def command(
 def data_paths(args: argparse.Namespace) -> paths.DataPaths:
     """The folders of the dataset at ``--data``."""
     return paths.DataPaths(Path(args.data))
+
+
+def data_root(args: argparse.Namespace) -> paths.DataPaths | Store:
+    """The dataset at ``--data``: a local root's folders, or the Store of an ``s3://`` root."""
+    from pipeline.core.store import is_url
+
+    return Store(args.data) if is_url(args.data) else data_paths(args)
+
+
+def load_lookup(root: paths.DataPaths | Store) -> CostLookup:
+    """The cost lookup of a data root (models/costs.parquet, on a disk or a bucket)."""
+    from pipeline.model.costs import CostLookup
+
+    return CostLookup.load_store(root) if isinstance(root, Store) else CostLookup.load(root.costs)
+
+
+def root_lock(
+    root: paths.DataPaths | Store, what: str, shared: bool = False
+) -> AbstractContextManager[None]:
+    """The data root's lock for a command: pipeline.core.lock.data_lock on a local root, the
+    lease of pipeline.core.lease on an object-store root."""
+    if isinstance(root, Store):
+        from pipeline.core.lease import store_lock
+
+        return store_lock(root, what, shared=shared)
+    from pipeline.core.lock import data_lock
+
+    return data_lock(root.root, what, shared=shared)
 
 
 def dump(obj: object) -> str:
