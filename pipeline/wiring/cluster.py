@@ -416,21 +416,25 @@ def _kept(
 
 
 def train_on_cluster(
-    dp: DataPaths, scheduler: str, settings: TrainingSettings | None = None
+    root: DataPaths | Store, scheduler: str, settings: TrainingSettings | None = None
 ) -> TrainResult:
     """shells.train_stage (same settings, same files) with its training queries run on a
-    worker (DuckDB over the compacted layer on the shared file system) and joblib's Dask backend
-    active, so that the per-arc fits it maps with ``joblib.Parallel`` run on the workers.
+    worker (DuckDB over the compacted layer: on the shared file system, or on the bucket
+    through the worker's own client of the store) and joblib's Dask backend active, so that
+    the per-arc fits it maps with ``joblib.Parallel`` run on the workers. The models are
+    written by this process (on a store: each PUT whole, the lookup last).
 
     A fit loop that does not go through joblib runs in this process, with the same result.
     """
     import joblib
 
-    dp = DataPaths(dp.root.absolute())
+    if isinstance(root, DataPaths):
+        root = DataPaths(root.root.absolute())
     with dask_client(scheduler) as client, joblib.parallel_backend("dask"):
 
-        def on_worker(dp: DataPaths, name: str, **params: Any) -> pl.DataFrame:
-            out: pl.DataFrame = client.submit(db.query, dp, name, pure=False, **params).result()
+        def on_worker(where: DataPaths | Store, name: str, **params: Any) -> pl.DataFrame:
+            # a Store travels as its URL
+            out: pl.DataFrame = client.submit(db.query, where, name, pure=False, **params).result()
             return out
 
-        return shells.train_stage(dp, settings, run_query=on_worker)
+        return shells.train_stage(root, settings, run_query=on_worker)

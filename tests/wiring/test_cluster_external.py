@@ -23,6 +23,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from pipeline.core.errors import ClusterError
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
+from pipeline.interfaces.commands.root import copy_root
 from pipeline.wiring import cluster
 from pipeline.wiring.run import STAGES, Settings
 from tests.cluster_harness import ExternalCluster, clean_environ, external_cluster
@@ -71,8 +72,8 @@ def _data_files(folder: Path) -> list[str]:
     return [str(p) for p in folder.rglob("*") if p.is_file() and p.suffix in (".parquet", ".mcap")]
 
 
-def _sitcost_from(cwd: Path, env: dict[str, str], *args: str) -> str:
-    """Run ``sitcost ARGS`` as a client in an empty folder of its own; its stderr."""
+def _sitcost_from(cwd: Path, env: dict[str, str], *args: str) -> tuple[str, str]:
+    """Run ``sitcost ARGS`` as a client in an empty folder of its own: (stdout, stderr)."""
     (cwd / "tmp").mkdir(parents=True)
     got = subprocess.run(
         [sys.executable, "-m", "pipeline.interfaces.cli", *args],
@@ -83,7 +84,14 @@ def _sitcost_from(cwd: Path, env: dict[str, str], *args: str) -> str:
         timeout=600,
     )
     assert got.returncode == 0, got.stderr
-    return got.stderr
+    return got.stdout, got.stderr
+
+
+# a group-by and a one-trace lookup over every table the stages write
+QUERIES = (
+    "select trace, count(*) as n, sum(weight) as w from events group by trace order by trace",
+    "select * from events where trace = 'default-0003' order by event",
+)
 
 
 def test_bucket_on_the_external_cluster_gives_the_local_bytes(
@@ -98,7 +106,7 @@ def test_bucket_on_the_external_cluster_gives_the_local_bytes(
     store = Store(s3_root)
     _upload_raw(store, small_dataset.raw)
     cli = ("--data", s3_root, "process", "--scheduler", external.address)
-    err = _sitcost_from(tmp_path / "client", s3_env, *cli)
+    _, err = _sitcost_from(tmp_path / "client", s3_env, *cli)
     n = len(list(small_dataset.raw.glob("*.mcap")))
     assert f"dask: {external.address}, 2 workers, {n} traces" in err
     assert f"{3 * n} stage runs, 0 rejected" in err
@@ -106,10 +114,16 @@ def test_bucket_on_the_external_cluster_gives_the_local_bytes(
     for d in [*external.worker_dirs, tmp_path / "client"]:  # the data is only on the bucket
         assert _data_files(d) == []
     before = store.list()
-    err = _sitcost_from(tmp_path / "again", s3_env, *cli)
+    _, err = _sitcost_from(tmp_path / "again", s3_env, *cli)
     assert f"{n} traces up to date (processed index), 0 to check" in err
     assert "0 stage runs" in err
     assert store.list() == before
+    for i, q in enumerate(QUERIES):  # sitcost sql on the bucket: the local root's rows
+        there, _ = _sitcost_from(tmp_path / f"sql-{i}", s3_env, "--data", s3_root, "sql", q)
+        here, _ = _sitcost_from(
+            tmp_path / f"sql-local-{i}", s3_env, "--data", str(small_dataset.root), "sql", q
+        )
+        assert there == here and len(there.splitlines()) > 2, q
 
 
 def test_a_worker_that_cannot_read_the_store_is_refused(
@@ -187,3 +201,32 @@ def test_a_worker_killed_mid_write_back_loses_nothing(
         want = _trace_objects(local, f.stem)
         assert sum(n.startswith("manifests/") for n in want) == len(STAGES)
         assert _trace_objects(bucket, f.stem) == want
+
+
+def test_train_on_a_bucket_with_the_external_cluster(
+    live_dataset: DataPaths,
+    s3_root: str,
+    s3_env: dict[str, str],
+    external: ExternalCluster,
+    tmp_path: Path,
+) -> None:
+    """``sitcost train --scheduler`` on a bucket: the training queries run on a worker against
+    the bucket, the per-arc fits on the workers; the models are the local training's bytes."""
+    local = tmp_path / "lobby"
+    shutil.copytree(live_dataset.root, local)
+    shutil.rmtree(local / "models")
+    store = Store(s3_root)
+    list(copy_root(local, store))
+    args = ("train", "--min-events", "25")
+    here, _ = _sitcost_from(tmp_path / "local", s3_env, "--data", str(local), *args)
+    there, _ = _sitcost_from(
+        tmp_path / "client", s3_env, "--data", s3_root, *args, "--scheduler", external.address
+    )
+    assert there == here
+    models = {
+        p.relative_to(local).as_posix(): p.read_bytes()
+        for p in (local / "models").rglob("*")
+        if p.is_file()
+    }
+    assert any(n.startswith("models/trees/") for n in models)
+    assert {n: store.read_bytes(n) for n in store.list("models")} == models

@@ -89,8 +89,6 @@ def _run_train(args: argparse.Namespace) -> int:
                 print(f"sitcost train: {dp.costs}: {fault}: replaced", file=sys.stderr)
                 dp.costs.unlink()
         if args.scheduler:
-            if isinstance(dp, Store):
-                raise UsageError("sitcost train --scheduler: not on an object-store root yet")
             from pipeline.wiring.cluster import train_on_cluster
 
             result = train_on_cluster(dp, args.scheduler, settings)
