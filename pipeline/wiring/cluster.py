@@ -35,7 +35,6 @@ import polars as pl
 
 from pipeline.core import paths
 from pipeline.core.errors import ClusterError
-from pipeline.core.lease import store_lock
 from pipeline.core.lock import data_lock
 from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
@@ -244,33 +243,27 @@ def store_task_key(
 class StoreTask(NamedTuple):
     """One trace's task on an object-store root: what travels to the worker (``args`` of
     remote.remote_trace_task: the store's URL, the raw input's name relative to it, the
-    settings, force), its task key, its trace id and the input's URL for messages."""
+    settings, force, and the names, sizes and ETags of the objects the task reads), its task
+    key, its trace id and the input's URL for messages."""
 
-    args: tuple[str, str, Settings, bool]
+    args: bucket.Work
     key: str
     trace: str
     shown: str
 
 
-def store_tasks(
-    store: Store,
-    inputs: dict[str, tuple[str, dict[str, Stat]]],
-    stale: list[tuple[str, bool]],
-    settings: Settings,
-) -> list[StoreTask]:
-    """The tasks of the ``stale`` inputs (raw name, force) of a root whose inputs are
-    ``inputs`` (trace -> raw name, its objects: bucket.inputs_of): names and settings only,
+def store_tasks(store: Store, work: list[bucket.Work]) -> list[StoreTask]:
+    """The tasks of bucket.process_store's ``work``: names, settings and object stats only,
     never a byte of the data nor a path of this machine."""
-    by_name = {name: (t, objects) for t, (name, objects) in inputs.items()}
-    return [
-        StoreTask(
-            (store.url, name, settings, force),
-            store_task_key(store, name, by_name[name][1], settings, force),
-            by_name[name][0],
-            store.url_of(name),
-        )
-        for name, force in stale
-    ]
+    out = []
+    for w in work:
+        _, name, settings, force, listing = w
+        inside = name + "/"
+        objects = {n: st for n, st in listing.items() if n == name or n.startswith(inside)}
+        key = store_task_key(store, name, objects, settings, force)
+        trace = remote.trace_of(name, list(objects) != [name])
+        out.append(StoreTask(w, key, trace, store.url_of(name)))
+    return out
 
 
 # a submitted task: its trace id and how a message names its input
@@ -347,51 +340,26 @@ def process_store_on_cluster(
     store: Store, settings: Settings, scheduler: str, progress: bool = True
 ) -> list[Manifest]:
     """bucket.process_store with one task per stale trace on a Dask cluster: each is
-    remote.remote_trace_task(store URL, raw object name, settings, force) on a worker, which
-    reads and writes the bucket itself; the client holds the root's lease, lists the root,
-    writes the processed index and folds the changes into the compacted layer (its leaves
-    built here and PUT whole). The same objects as one process; the manifests of what ran,
-    in trace order."""
-    with store_lock(store, "sitcost process --scheduler"), dask_client(scheduler) as client:
-        settings = remote.for_store(settings, store)
-        listing = store.list()  # once the lease is held: a waiting run sees the changes
-        inputs = bucket.inputs_of(listing)
-        gone = bucket.prune_store(store, listing, inputs)
-        if progress and gone:
-            print(
-                f"removed the tables of {len(gone)} traces whose raw object is gone: "
-                f"{', '.join(gone[:5])}{' ...' if len(gone) > 5 else ''}",
-                file=sys.stderr,
-                flush=True,
-            )
-        rows, stale = bucket.check_store(store, listing, inputs, settings, gone)
-        if progress and len(stale) < len(inputs):
-            print(
-                f"{len(inputs) - len(stale)} traces up to date (processed index), "
-                f"{len(stale)} to check",
-                file=sys.stderr,
-                flush=True,
-            )
-        names = [name for name, _ in stale] or [name for name, _ in inputs.values()]
-        _announce(client, check_workers(client, store, names[:1]), len(inputs), progress)
-        todo = store_tasks(store, inputs, stale, settings)
-        tasks: Submitted = {
-            client.submit(
-                remote.remote_trace_task, *t.args, key=t.key, pure=False, retries=RETRIES
-            ): (t.trace, t.shown)
-            for t in todo
-        }
-        done: dict[str, list[Manifest]] = {}
-        fresh: dict[str, index.Row] = {}
-        results = shells.indexed(_kept(_results(tasks), done), fresh)
-        shells.report_progress(results, len(stale), time.perf_counter(), progress)
-        rows.update(fresh)
-        bucket.fill_stats(store, rows, fresh)
-        if stale or gone or index.INDEX_NAME not in listing:
-            bucket.write_index(store, rows.values())
-        out = [m for t in todo for m in done[t.trace]]
-        bucket.compact_bucket(store, progress=progress)
-    return out
+    remote.remote_trace_task on a worker, which reads and writes the bucket itself; the client
+    holds the root's lease, lists the root, writes the processed index and folds the changes
+    into the compacted layer (its leaves built here and PUT whole). The same objects as one
+    process; the manifests of what ran."""
+    with dask_client(scheduler) as client:
+
+        def on_cluster(work: list[bucket.Work]) -> Iterator[shells.Result]:
+            if not work:
+                return
+            n = check_workers(client, store, [work[0][1]])
+            _announce(client, n, len(work), progress)
+            tasks: Submitted = {
+                client.submit(
+                    remote.remote_trace_task, *t.args, key=t.key, pure=False, retries=RETRIES
+                ): (t.trace, t.shown)
+                for t in store_tasks(store, work)
+            }
+            yield from _results(tasks)
+
+        return bucket.process_store(store, settings, progress=progress, run_tasks=on_cluster)
 
 
 def _dask_mapper(client: Client) -> compact.Mapper:

@@ -23,7 +23,7 @@ from pipeline.core.errors import ClusterError
 from pipeline.core.manifest import Manifest, read_manifest
 from pipeline.core.paths import DataPaths
 from pipeline.core.store import Stat, Store
-from pipeline.wiring import cluster, index, run
+from pipeline.wiring import cluster, index, remote, run
 from pipeline.wiring.run import STAGES, Settings, process_traces
 from pipeline.wiring.shells import train_stage
 from tests import lobby_events as le
@@ -247,25 +247,30 @@ def test_training_on_the_cluster_writes_the_same_files(tmp_path: Path, address: 
 def test_store_tasks_carry_names_and_settings_only(small_raw: Path) -> None:
     store = Store("s3://fleet-bucket/site-a")
     sizes = {f.name: f.stat().st_size for f in sorted(small_raw.glob("*.mcap"))[:2]}
-    inputs = {
-        Path(n).stem: (f"raw/{n}", {f"raw/{n}": Stat(size, f"tag-{n}")})
-        for n, size in sizes.items()
+    listing = {f"raw/{n}": Stat(size, f"tag-{n}") for n, size in sizes.items()}
+    listing |= {"raw/bag-1/metadata.yaml": Stat(300, "m"), "raw/bag-1/bag-1_0.mcap": Stat(9, "b")}
+    listing |= {
+        "worlds/abc.yaml": Stat(2000, "w"),
+        "steps/trace=bag-1/part-0.parquet": Stat(5, "s"),
     }
-    bag = {"raw/bag-1/metadata.yaml": Stat(300, "m"), "raw/bag-1/bag-1_0.mcap": Stat(9000, "b")}
-    inputs["bag-1"] = ("raw/bag-1", bag)
-    stale = [(name, name == "raw/bag-1") for name, _ in inputs.values()]
-    tasks = cluster.store_tasks(store, inputs, stale, Settings())
+    names = [*(f"raw/{n}" for n in sizes), "raw/bag-1"]
+    work = [
+        (store.url, n, Settings(), n == "raw/bag-1", remote.task_listing(listing, n)) for n in names
+    ]
+    tasks = cluster.store_tasks(store, work)
     assert [t.trace for t in tasks] == [*(Path(n).stem for n in sizes), "bag-1"]
-    for t, (name, force) in zip(tasks, stale, strict=True):
-        assert t.args == (store.url, name, Settings(), force)
-        assert t.shown == f"s3://fleet-bucket/site-a/{name}"
+    for t, w in zip(tasks, work, strict=True):
+        assert t.args == w
+        assert t.shown == f"s3://fleet-bucket/site-a/{w[1]}"
         assert t.key.startswith(f"sitcost-process-{t.trace}-")
         # what travels: a few hundred bytes whatever the trace's size, no path of this machine
-        assert len(cloudpickle.dumps(t.args)) < 1000
-        assert not any(str(a).startswith(os.sep) or str(small_raw) in str(a) for a in t.args)
+        assert len(cloudpickle.dumps(t.args)) < 1500
+        assert all(isinstance(st, Stat) for st in w[4].values())
+        assert not any(str(small_raw) in str(a) or str(a).startswith(os.sep) for a in w[:4])
     # the key follows the object's ETag, the settings, force and the store
     t0 = tasks[0]
-    name, objects = inputs[t0.trace]
+    name = names[0]
+    objects = {name: listing[name]}
     key = cluster.store_task_key
     assert key(store, name, objects, Settings()) == t0.key
     assert key(store, name, {name: Stat(objects[name].size, "other")}, Settings()) != t0.key

@@ -8,8 +8,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -25,7 +23,7 @@ from pipeline.core.paths import DataPaths
 from pipeline.core.store import Store
 from pipeline.interfaces.commands.root import copy_root
 from pipeline.wiring import cluster
-from pipeline.wiring.run import STAGES, Settings
+from pipeline.wiring.run import STAGES, Settings, process_traces, raw_files
 from tests.cluster_harness import ExternalCluster, clean_environ, external_cluster
 from tests.s3server import environ_with
 from tests.wiring.test_bucket import _upload_raw, assert_same_as_local
@@ -45,6 +43,16 @@ def external(s3_env: dict[str, str]) -> Iterator[ExternalCluster]:
             yield c
     finally:
         shutil.rmtree(base, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def local_run(small_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> DataPaths:
+    """The six traces processed by one local process on a root of this module's own (the
+    session's small_dataset is shared: other tests add to it)."""
+    dp = DataPaths(tmp_path_factory.mktemp("local") / "root")
+    shutil.copytree(small_raw, dp.raw)
+    process_traces(dp, raw_files(dp.raw), Settings(), progress=False)
+    return dp
 
 
 def _inside(a: str, b: str) -> bool:
@@ -95,7 +103,7 @@ QUERIES = (
 
 
 def test_bucket_on_the_external_cluster_gives_the_local_bytes(
-    small_dataset: DataPaths,
+    local_run: DataPaths,
     s3_root: str,
     s3_env: dict[str, str],
     external: ExternalCluster,
@@ -104,13 +112,13 @@ def test_bucket_on_the_external_cluster_gives_the_local_bytes(
     """``sitcost process --data s3://... --scheduler tcp://...`` from a folder of its own: the
     workers read and write the bucket, the objects are the local run's."""
     store = Store(s3_root)
-    _upload_raw(store, small_dataset.raw)
+    _upload_raw(store, local_run.raw)
     cli = ("--data", s3_root, "process", "--scheduler", external.address)
     _, err = _sitcost_from(tmp_path / "client", s3_env, *cli)
-    n = len(list(small_dataset.raw.glob("*.mcap")))
+    n = len(list(local_run.raw.glob("*.mcap")))
     assert f"dask: {external.address}, 2 workers, {n} traces" in err
     assert f"{3 * n} stage runs, 0 rejected" in err
-    assert_same_as_local(store, small_dataset)
+    assert_same_as_local(store, local_run)
     for d in [*external.worker_dirs, tmp_path / "client"]:  # the data is only on the bucket
         assert _data_files(d) == []
     before = store.list()
@@ -121,7 +129,7 @@ def test_bucket_on_the_external_cluster_gives_the_local_bytes(
     for i, q in enumerate(QUERIES):  # sitcost sql on the bucket: the local root's rows
         there, _ = _sitcost_from(tmp_path / f"sql-{i}", s3_env, "--data", s3_root, "sql", q)
         here, _ = _sitcost_from(
-            tmp_path / f"sql-local-{i}", s3_env, "--data", str(small_dataset.root), "sql", q
+            tmp_path / f"sql-local-{i}", s3_env, "--data", str(local_run.root), "sql", q
         )
         assert there == here and len(there.splitlines()) > 2, q
 
@@ -138,24 +146,34 @@ def test_a_worker_that_cannot_read_the_store_is_refused(
 
 
 class KillMidWriteBack(WorkerPlugin):
-    """Kills its worker process (once: a marker object on the bucket says so) while the chosen
-    trace's outputs go up: after its first partition object, before its manifests."""
+    """Kills its worker process while the chosen trace's outputs go up: its worker's
+    remote.write_many PUTs the first of the trace's partition objects, then the process exits,
+    before the others and the manifests. Once: a marker object on the bucket (a conditional PUT)
+    says it happened, so the rerun on another worker goes through."""
 
     name = "kill-mid-write-back"
 
     def __init__(self, url: str, trace: str) -> None:
         self.url, self.trace = url, trace
 
-    def transition(self, key: Any, start: str, finish: str, **kwargs: Any) -> None:
-        mine = finish == "executing" and str(key).startswith(f"sitcost-process-{self.trace}-")
-        if mine and Store(self.url).create(f"test-killed/{self.trace}", b""):
-            threading.Thread(target=self._kill, daemon=True).start()
+    def setup(self, worker: Any) -> None:
+        from pipeline.wiring import remote
 
-    def _kill(self) -> None:
-        store = Store(self.url)
-        while not store.list(f"beliefs/trace={self.trace}/"):
-            time.sleep(0.005)
-        os._exit(1)
+        self.real = real = vars(remote)["write_many"]  # pipeline.core.transfer's, as remote has it
+
+        def dying(store: Store, objects: dict[str, bytes]) -> None:
+            mine = sorted(n for n in objects if f"/trace={self.trace}/" in n)
+            if mine and store.create(f"test-killed/{self.trace}", b""):
+                real(store, {mine[0]: objects[mine[0]]})
+                os._exit(1)
+            real(store, objects)
+
+        vars(remote)["write_many"] = dying
+
+    def teardown(self, worker: Any) -> None:
+        from pipeline.wiring import remote
+
+        vars(remote)["write_many"] = self.real
 
 
 def _trace_objects(names: dict[str, bytes], trace: str) -> dict[str, bytes | dict[str, object]]:
@@ -172,10 +190,10 @@ def _trace_objects(names: dict[str, bytes], trace: str) -> dict[str, bytes | dic
 
 
 def test_a_worker_killed_mid_write_back_loses_nothing(
-    small_dataset: DataPaths, s3_root: str, external: ExternalCluster
+    local_run: DataPaths, s3_root: str, external: ExternalCluster
 ) -> None:
     store = Store(s3_root)
-    files = sorted(small_dataset.raw.glob("*.mcap"))[:2]
+    files = sorted(local_run.raw.glob("*.mcap"))[:2]
     for f in files:
         store.put(f, f"raw/{f.name}")
     victim = files[1].stem
@@ -189,11 +207,12 @@ def test_a_worker_killed_mid_write_back_loses_nothing(
         client.wait_for_workers(2, timeout=120)  # the nanny restarted the dead one
         assert len(pids & set(client.run(os.getpid).values())) == 1  # one worker is new
     assert store.exists(f"test-killed/{victim}")
-    # the rerun on another worker did the whole trace: its stages ran and wrote the local bytes
+    # the killed attempt left a partition and no manifest; the rerun on another worker did
+    # the whole trace: its stages ran and wrote the local bytes
     assert [m.stage for m in ran if m.trace == victim] == list(STAGES)
     local = {
-        p.relative_to(small_dataset.root).as_posix(): p.read_bytes()
-        for p in small_dataset.root.rglob("*")
+        p.relative_to(local_run.root).as_posix(): p.read_bytes()
+        for p in local_run.root.rglob("*")
         if p.is_file()
     }
     bucket = {n: store.read_bytes(n) for n in store.list()}
