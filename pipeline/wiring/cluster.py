@@ -1,9 +1,14 @@
 """The pipeline on a Dask cluster (dask.distributed): per-trace stages and per-arc tree fits.
 
-One task per trace runs ``pipeline.wiring.shells.trace_task`` on a worker. The worker reads the raw MCAP
-and writes the trace's Parquet partitions and manifests itself, so the data root (and the raw
-files) must be at the same path on every worker: a shared file system. Only the manifests travel
-back to the client. Each task is the same pure function of its trace's files as on one machine,
+One task per trace; the worker reads the trace's inputs and writes its Parquet partitions and
+manifests itself, and only the manifests travel back to the client. On a local data root the
+task is ``pipeline.wiring.shells.trace_task`` and the data root (and the raw files) must be at
+the same path on every worker: a shared file system. On an object-store root
+(``s3://bucket/prefix``) it is ``pipeline.wiring.remote.remote_trace_task``: the scheduler
+passes the store's URL, the raw object's name and the settings, and each worker reads and
+writes the bucket itself (a scratch root of its own, removed after), so the workers share no
+folder with the client or with each other; each needs the AWS_* endpoint and credentials in
+its environment. Each task is the same pure function of its trace's files as on one machine,
 so the outputs are the same bytes, provided the workers run the same versions of the packages
 that write them (checked before anything is submitted, see ``check_workers``).
 
@@ -18,14 +23,13 @@ from __future__ import annotations
 
 import hashlib
 import importlib.metadata
-import importlib.util
 import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import polars as pl
 
@@ -34,9 +38,10 @@ from pipeline.core.errors import ClusterError
 from pipeline.core.lock import data_lock
 from pipeline.core.manifest import Manifest
 from pipeline.core.paths import DataPaths
+from pipeline.core.store import Stat, Store
 from pipeline.formats import compact, db
 from pipeline.stages.ingest import trace_id
-from pipeline.wiring import fingerprint, index, run, shells
+from pipeline.wiring import bucket, fingerprint, index, remote, run, shells
 from pipeline.wiring.shells import STAGES, Settings
 
 try:
@@ -67,7 +72,7 @@ OUTPUT_PACKAGES = (
 )
 # The modules a trace task or a tree fit runs (not the CLI, reports or the grid testbed): these
 # and every pipeline module they import (pipeline.wiring.fingerprint.closure).
-TASK_ROOTS = ("wiring/shells", "stages/train", "formats/compact", "formats/db")
+TASK_ROOTS = ("wiring/shells", "wiring/remote", "stages/train", "formats/compact", "formats/db")
 
 
 def local_workers(scheduler: str) -> int | None:
@@ -109,13 +114,13 @@ def dask_client(scheduler: str) -> Iterator[Client]:
         yield client
 
 
-def _has_bokeh() -> bool:
-    return importlib.util.find_spec("bokeh") is not None
-
-
 def _dashboard_link(client: Client) -> str | None:
-    """The scheduler's dashboard URL, or None when it has none (bokeh not installed there)."""
-    if not client.run_on_scheduler(_has_bokeh):  # type: ignore[no-untyped-call]
+    """The scheduler's dashboard URL, or None when it has none (bokeh not installed there).
+
+    Asked with a function of the standard library: the scheduler needs no sitcost install."""
+    try:
+        client.run_on_scheduler(importlib.metadata.version, "bokeh")  # type: ignore[no-untyped-call]
+    except importlib.metadata.PackageNotFoundError:
         return None
     try:
         link = client.dashboard_link
@@ -153,9 +158,20 @@ def _missing(files: list[str]) -> list[str]:
     return [f for f in files if not os.path.exists(f)]
 
 
-def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
-    """Number of workers; ClusterError if one runs other code or package versions than this
-    process, or cannot see the data root or the raw files."""
+def _unreadable(url: str, name: str) -> str | None:
+    """Why this process cannot read object ``name`` of the store at ``url`` (None: it can)."""
+    try:
+        if Store(url).stat(name) is None:
+            return f"{Store(url).url_of(name)}: no such object"
+    except Exception as exc:  # an endpoint, credential or network fault: say which, in a line
+        return (
+            f"{Store(url).url_of(name)}: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+        )
+    return None
+
+
+def _same_code(client: Client) -> None:
+    """ClusterError if a worker runs other code or package versions than this process."""
     for worker, code in client.run(_code).items():
         if code != CODE:
             raise ClusterError(
@@ -170,8 +186,25 @@ def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
                 f"worker {worker}: {', '.join(diff)}; outputs would differ from "
                 "this machine's, install the same versions on every worker"
             )
-    dp.root.mkdir(parents=True, exist_ok=True)
-    probe = [str(dp.root.resolve())] + [str(f.resolve()) for f in files[:1]]
+
+
+def check_workers(client: Client, root: DataPaths | Store, files: list[Path] | list[str]) -> int:
+    """Number of workers; ClusterError if one runs other code or package versions than this
+    process, or cannot reach the data: on a local root, the root and the raw files at this
+    process's paths; on a store, the first of ``files`` (raw object names) through its own
+    client of the store (nothing of this machine's file system is assumed)."""
+    _same_code(client)
+    if isinstance(root, Store):
+        probes = client.run(_unreadable, root.url, str(files[0])) if files else {}
+        for worker, fault in probes.items():
+            if fault:
+                raise ClusterError(
+                    f"worker {worker}: cannot read {fault} (every worker needs the store's "
+                    "AWS_ENDPOINT_URL and credentials in its environment)"
+                )
+        return len(client.scheduler_info(n_workers=-1)["workers"])
+    root.root.mkdir(parents=True, exist_ok=True)
+    probe = [str(root.root.resolve())] + [str(Path(f).resolve()) for f in files[:1]]
     for worker, missing in client.run(_missing, probe).items():
         if missing:
             raise ClusterError(
@@ -181,6 +214,10 @@ def check_workers(client: Client, dp: DataPaths, files: list[Path]) -> int:
     return len(client.scheduler_info(n_workers=-1)["workers"])
 
 
+def _key(trace: str, parts: list[str]) -> str:
+    return f"sitcost-process-{trace}-{hashlib.sha256('|'.join(parts).encode()).hexdigest()[:16]}"
+
+
 def task_key(dp: DataPaths, file: Path, settings: Settings, force: bool = False) -> str:
     """A trace's task key: its data root, file, file version, the stages' settings and whether
     they all run again (``force``).
@@ -188,45 +225,79 @@ def task_key(dp: DataPaths, file: Path, settings: Settings, force: bool = False)
     The same work submitted twice (a second client, a retry) gets the same key, so the
     scheduler runs it once; a changed file or setting gets a new key.
     """
-    what = "|".join(
-        [
-            str(dp.root.resolve()),
-            str(file.resolve()),
-            shells.file_key(file),
-            *(settings.key(s) for s in STAGES),
-            *(["force"] if force else []),
-        ]
-    )
-    return f"sitcost-process-{trace_id(file)}-{hashlib.sha256(what.encode()).hexdigest()[:16]}"
+    what = [str(dp.root.resolve()), str(file.resolve()), shells.file_key(file)]
+    what += [settings.key(s) for s in STAGES] + (["force"] if force else [])
+    return _key(trace_id(file), what)
 
 
-def _results(futures: dict[Future[Any], Path]) -> Iterator[shells.Result]:
-    """(trace, manifests, seconds, index row) per finished task, in completion order (as shells.trace_task).
+def store_task_key(
+    store: Store, raw_name: str, objects: dict[str, Stat], settings: Settings, force: bool = False
+) -> str:
+    """task_key on an object-store root: the store's URL, the raw input's name and its objects'
+    sizes and ETags (remote.object_key), the settings (with the root's rosbag.yaml), ``force``."""
+    what = [store.url, raw_name, remote.object_key(raw_name, objects), settings.bag_config]
+    what += [settings.key(s) for s in STAGES] + (["force"] if force else [])
+    return _key(remote.trace_of(raw_name, list(objects) != [raw_name]), what)
+
+
+class StoreTask(NamedTuple):
+    """One trace's task on an object-store root: what travels to the worker (``args`` of
+    remote.remote_trace_task: the store's URL, the raw input's name relative to it, the
+    settings, force, and the names, sizes and ETags of the objects the task reads), its task
+    key, its trace id and the input's URL for messages."""
+
+    args: bucket.Work
+    key: str
+    trace: str
+    shown: str
+
+
+def store_tasks(store: Store, work: list[bucket.Work]) -> list[StoreTask]:
+    """The tasks of bucket.process_store's ``work``: names, settings and object stats only,
+    never a byte of the data nor a path of this machine."""
+    out = []
+    for w in work:
+        _, name, settings, force, listing = w
+        inside = name + "/"
+        objects = {n: st for n, st in listing.items() if n == name or n.startswith(inside)}
+        key = store_task_key(store, name, objects, settings, force)
+        trace = remote.trace_of(name, list(objects) != [name])
+        out.append(StoreTask(w, key, trace, store.url_of(name)))
+    return out
+
+
+# a submitted task: its trace id and how a message names its input
+Submitted = dict[Future[Any], tuple[str, str]]
+
+
+def _results(futures: Submitted) -> Iterator[shells.Result]:
+    """(trace, manifests, seconds, index row) per finished task, in completion order (as
+    shells.trace_task).
 
     Each result is released once fetched, so that a worker dying later does not make the
     scheduler recompute (and report as up to date) a trace that is already done.
     """
     pending = dict(futures)
     for fut in as_completed(list(pending)):  # type: ignore[no-untyped-call]
-        file = pending.pop(fut)
+        trace, shown = pending.pop(fut)
         try:
             result: shells.Result = fut.result()
         except KilledWorker as exc:
-            result = (
-                trace_id(file),
-                [
-                    Manifest(
-                        "process",
-                        trace_id(file),
-                        "rejected",
-                        f"{file}: set aside, every worker that ran it died ({exc})",
-                    )
-                ],
-                0.0,
-                None,
-            )
+            reason = f"{shown}: set aside, every worker that ran it died ({exc})"
+            result = (trace, [Manifest("process", trace, "rejected", reason)], 0.0, None)
         fut.release()
         yield result
+
+
+def _announce(client: Client, n: int, traces: int, progress: bool) -> None:
+    if progress:
+        link = _dashboard_link(client)
+        print(
+            f"dask: {client.scheduler_info()['address']}, {n} workers, {traces} traces; "
+            f"dashboard {link or 'none (bokeh is not installed on the scheduler)'}",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def process_traces_on_cluster(
@@ -245,15 +316,7 @@ def process_traces_on_cluster(
     with data_lock(dp.root, "sitcost process --scheduler"), dask_client(scheduler) as client:
         gone = run.prune_vanished(dp)
         rows, stale, redo = run.check_index(dp, todo, settings, gone)
-        n = check_workers(client, dp, todo)
-        if progress:
-            link = _dashboard_link(client)
-            print(
-                f"dask: {client.scheduler_info()['address']}, {n} workers, {len(todo)} traces; "
-                f"dashboard {link or 'none (bokeh is not installed on the scheduler)'}",
-                file=sys.stderr,
-                flush=True,
-            )
+        _announce(client, check_workers(client, dp, todo), len(todo), progress)
         tasks = {
             client.submit(
                 shells.trace_task,
@@ -261,7 +324,7 @@ def process_traces_on_cluster(
                 key=task_key(dp, f, settings, f in redo),
                 pure=False,
                 retries=RETRIES,
-            ): f
+            ): (trace_id(f), str(f))
             for f in stale
         }
         done: dict[str, list[Manifest]] = {}
@@ -271,6 +334,32 @@ def process_traces_on_cluster(
         out = [m for f in stale for m in done[trace_id(f)]]
         run.compact_tables(dp, progress=progress, mapper=_dask_mapper(client))
     return out
+
+
+def process_store_on_cluster(
+    store: Store, settings: Settings, scheduler: str, progress: bool = True
+) -> list[Manifest]:
+    """bucket.process_store with one task per stale trace on a Dask cluster: each is
+    remote.remote_trace_task on a worker, which reads and writes the bucket itself; the client
+    holds the root's lease, lists the root, writes the processed index and folds the changes
+    into the compacted layer (its leaves built here and PUT whole). The same objects as one
+    process; the manifests of what ran."""
+    with dask_client(scheduler) as client:
+
+        def on_cluster(work: list[bucket.Work]) -> Iterator[shells.Result]:
+            if not work:
+                return
+            n = check_workers(client, store, [work[0][1]])
+            _announce(client, n, len(work), progress)
+            tasks: Submitted = {
+                client.submit(
+                    remote.remote_trace_task, *t.args, key=t.key, pure=False, retries=RETRIES
+                ): (t.trace, t.shown)
+                for t in store_tasks(store, work)
+            }
+            yield from _results(tasks)
+
+        return bucket.process_store(store, settings, progress=progress, run_tasks=on_cluster)
 
 
 def _dask_mapper(client: Client) -> compact.Mapper:
@@ -295,21 +384,25 @@ def _kept(
 
 
 def train_on_cluster(
-    dp: DataPaths, scheduler: str, settings: TrainingSettings | None = None
+    root: DataPaths | Store, scheduler: str, settings: TrainingSettings | None = None
 ) -> TrainResult:
     """shells.train_stage (same settings, same files) with its training queries run on a
-    worker (DuckDB over the compacted layer on the shared file system) and joblib's Dask backend
-    active, so that the per-arc fits it maps with ``joblib.Parallel`` run on the workers.
+    worker (DuckDB over the compacted layer: on the shared file system, or on the bucket
+    through the worker's own client of the store) and joblib's Dask backend active, so that
+    the per-arc fits it maps with ``joblib.Parallel`` run on the workers. The models are
+    written by this process (on a store: each PUT whole, the lookup last).
 
     A fit loop that does not go through joblib runs in this process, with the same result.
     """
     import joblib
 
-    dp = DataPaths(dp.root.absolute())
+    if isinstance(root, DataPaths):
+        root = DataPaths(root.root.absolute())
     with dask_client(scheduler) as client, joblib.parallel_backend("dask"):
 
-        def on_worker(dp: DataPaths, name: str, **params: Any) -> pl.DataFrame:
-            out: pl.DataFrame = client.submit(db.query, dp, name, pure=False, **params).result()
+        def on_worker(where: DataPaths | Store, name: str, **params: Any) -> pl.DataFrame:
+            # a Store travels as its URL
+            out: pl.DataFrame = client.submit(db.query, where, name, pure=False, **params).result()
             return out
 
-        return shells.train_stage(dp, settings, run_query=on_worker)
+        return shells.train_stage(root, settings, run_query=on_worker)
