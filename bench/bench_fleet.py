@@ -28,9 +28,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import resource
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -41,7 +39,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import best_of, load, machine
+from common import best_of, load, machine, timed_run
 
 from pipeline.core import tables
 from pipeline.core.manifest import Manifest, read_manifest, write_manifest
@@ -146,15 +144,8 @@ def whole_process(root: Path, single: Path, name: str) -> dict[str, tuple[float,
     plain = [sys.executable, "-c", bare, sql, table, str(single / f"{table}.parquet")]
 
     def best(cmd: list[str]) -> tuple[float, float]:
-        wall = cpu = float("inf")
-        for _ in range(5):
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            wall = min(wall, time.perf_counter() - t0)
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu = min(cpu, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
-        return wall, cpu
+        runs = [timed_run(cmd) for _ in range(5)]
+        return min(r[0] for r in runs), min(r[1] for r in runs)
 
     return {"sitcost": best(sitcost), "bare": best(plain)}
 
@@ -165,12 +156,7 @@ def make(root: Path, *targets: str) -> tuple[float, float]:
     On a shared machine the CPU time says what the work costs when the wall time waits.
     """
     cmd = ["make", "--no-print-directory", "-o", str(REPO / ".venv" / ".installed")]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run([*cmd, f"DATA={root}", *targets], cwd=REPO, check=True, capture_output=True)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    wall, cpu, _ = timed_run([*cmd, f"DATA={root}", *targets], cwd=REPO)
     return wall, cpu
 
 

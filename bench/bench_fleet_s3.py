@@ -15,14 +15,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import load, machine
+from common import load, machine, timed_run
 
 from pipeline.core.paths import REPO
 from pipeline.core.store import Store
@@ -35,12 +33,7 @@ SITCOST = str(Path(sys.executable).parent / "sitcost")
 
 def timed(env: dict[str, str], *args: str) -> tuple[float, float, str]:
     """(wall s, CPU s, last stderr line) of one whole sitcost process."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    p = subprocess.run([SITCOST, *args], env=env, capture_output=True, text=True, check=True)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    wall, cpu, p = timed_run([SITCOST, *args], env=env, text=True)
     return wall, cpu, (p.stderr.strip().splitlines() or [""])[-1]
 
 

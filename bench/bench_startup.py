@@ -11,15 +11,12 @@ dataset at --data it uses an empty data root (no world files, no compacted layer
 from __future__ import annotations
 
 import argparse
-import resource
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine
+from common import machine, timed_run
 
 from pipeline.core.paths import REPO
 
@@ -28,15 +25,8 @@ TARGET_S = 0.5
 
 def wall(cmd: list[str], repeat: int) -> tuple[float, float]:
     """The fastest of ``repeat`` runs of ``cmd`` to its end: (wall, CPU user + system), s."""
-    best, cpu = float("inf"), float("inf")
-    for _ in range(repeat):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
-        best = min(best, time.perf_counter() - t0)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpu = min(cpu, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
-    return best, cpu
+    runs = [timed_run(cmd) for _ in range(repeat)]
+    return min(r[0] for r in runs), min(r[1] for r in runs)
 
 
 def main() -> int:

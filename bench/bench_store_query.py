@@ -15,18 +15,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import shutil
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1]))  # tests.s3server: the test S3 server
 from bench_fleet import build
-from common import machine
+from common import machine, timed_run
 
 from pipeline.core.paths import REPO, DataPaths
 from pipeline.formats import compact
@@ -43,12 +40,8 @@ QUERIES = {
 
 def run(env: dict[str, str], *args: str) -> tuple[float, float, bytes]:
     """(wall s, CPU s, stdout) of one sitcost process."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    got = subprocess.run([SITCOST, *args], env=env, check=True, capture_output=True, cwd=REPO)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime, got.stdout
+    wall, cpu, got = timed_run([SITCOST, *args], env=env, cwd=REPO)
+    return wall, cpu, got.stdout
 
 
 def best(env: dict[str, str], *args: str) -> tuple[float, float, bytes]:

@@ -34,7 +34,7 @@ from pipeline.wiring.remote import (
     task_listing,
     trace_of,
 )
-from pipeline.wiring.run import local_mapper
+from pipeline.wiring.run import local_mapper, say_compacted, say_removed, say_up_to_date
 from pipeline.wiring.shells import STAGES, Result, Settings, report_progress, settings_keys
 
 __all__ = [
@@ -95,7 +95,7 @@ def prune_store(store: Store, listing: dict[str, Stat], present: Iterable[str]) 
     write_many(store, {f"compact/dirty/{t}": b"" for t in gone})
     parts = [f"{table}/trace={t}/{PART}" for t in gone for table in PARTITIONED]
     delete_many(store, [n for n in parts if n in listing])
-    delete_many(store, [f"manifests/{s}/{t}.json" for t in gone for s in STAGES])
+    delete_many(store, [n for t in gone for n in index.manifest_names(t)])
     return gone
 
 
@@ -177,13 +177,8 @@ def process_store(
         listing = store.list()  # once the lease is held: a waiting run sees the changes
         inputs = inputs_of(listing)
         gone = prune_store(store, listing, inputs)
-        if progress and gone:
-            print(
-                f"removed the tables of {len(gone)} traces whose raw object is gone: "
-                f"{', '.join(gone[:5])}{' ...' if len(gone) > 5 else ''}",
-                file=sys.stderr,
-                flush=True,
-            )
+        if progress:
+            say_removed(gone, "raw object")
         rows, stale = check_store(store, listing, inputs, settings, gone)
         # copied from another storage: manifests keyed on its raw key, the same content
         named = {name: t for t, (name, _) in inputs.items()}
@@ -198,13 +193,8 @@ def process_store(
                 file=sys.stderr,
                 flush=True,
             )
-        if progress and len(stale) < len(inputs):
-            print(
-                f"{len(inputs) - len(stale)} traces up to date (processed index), "
-                f"{len(stale)} to check",
-                file=sys.stderr,
-                flush=True,
-            )
+        if progress:
+            say_up_to_date(len(inputs), len(stale))
         t0 = time.perf_counter()
         work = [
             (store.url, name, settings, force, task_listing(listing, name)) for name, force in stale
@@ -237,11 +227,6 @@ def compact_bucket(
     """compact_remote.compact_store with the segment writes on ``jobs`` local processes (or
     ``mapper``); one line on stderr when it committed a version (as run.compact_tables)."""
     res = compact_store(store, full=full, mapper=mapper or local_mapper(jobs))
-    if progress and res.version is not None:
-        print(
-            f"compacted {res.changed} changed traces: version {res.version}, "
-            f"{res.leaves_written} leaves, {res.segments_written} segments written",
-            file=sys.stderr,
-            flush=True,
-        )
+    if progress:
+        say_compacted(res)
     return res

@@ -180,9 +180,14 @@ class Checker:
 INDEX_NAME = "manifests/processed.parquet"
 
 
+def manifest_names(trace: str) -> list[str]:
+    """The names of a trace's stage manifests on an object-store root, in stage order."""
+    return [f"manifests/{s}/{trace}.json" for s in STAGES]
+
+
 def object_names(trace: str, world: str) -> list[str]:
     """:func:`files` on an object-store root: the objects' names, relative to it."""
-    out = [f"manifests/{s}/{trace}.json" for s in STAGES]
+    out = manifest_names(trace)
     out += [f"{t}/trace={trace}/{PART}" for t in TABLES]
     return [*out, world] if world else out
 

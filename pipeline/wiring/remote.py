@@ -118,10 +118,6 @@ def object_digest(raw_name: str, objects: dict[str, Stat]) -> str | None:
     return ",".join(f"{n}:{tag}" for n, tag in direct)
 
 
-def _manifest_names(trace: str) -> list[str]:
-    return [f"manifests/{s}/{trace}.json" for s in STAGES]
-
-
 def rekeyed(
     trace: str,
     raw_name: str,
@@ -138,7 +134,7 @@ def rekeyed(
     ``settings``: each stage's key as it makes it, the outputs of each usable stage and the
     stored world its later stages read there (``listing``), a fixed point as index_row takes
     it. ``manifests``: the trace's manifest objects by name (those that exist)."""
-    names = _manifest_names(trace)
+    names = index.manifest_names(trace)
     first = manifests.get(names[0])
     digest = object_digest(raw_name, objects)
     tail = f"|{settings.key('ingest')}"
@@ -187,13 +183,13 @@ def rekey_store(
     """:func:`rekeyed` of each of these traces (trace id -> (raw name, its objects)) that has
     an ingest manifest: their manifests are read (concurrently) and those rekeyed PUT again;
     trace id -> index row (stats empty) of each trace so brought up to date."""
-    todo = {t: v for t, v in inputs.items() if _manifest_names(t)[0] in listing}
-    docs = read_many(store, [n for t in todo for n in _manifest_names(t) if n in listing])
+    todo = {t: v for t, v in inputs.items() if index.manifest_names(t)[0] in listing}
+    docs = read_many(store, [n for t in todo for n in index.manifest_names(t) if n in listing])
     rows: dict[str, index.Row] = {}
     puts: dict[str, bytes] = {}
     for t, (raw_name, objects) in todo.items():
         try:
-            ms = {n: parse_manifest(docs[n], n) for n in _manifest_names(t) if n in docs}
+            ms = {n: parse_manifest(docs[n], n) for n in index.manifest_names(t) if n in docs}
         except SchemaError:
             continue
         got = rekeyed(t, raw_name, objects, ms, settings, listing)
@@ -216,7 +212,7 @@ def for_store(settings: Settings, store: Store) -> Settings:
 def trace_objects(trace: str) -> list[str]:
     """The objects a trace's stages own: its partitions of every table, then its manifests."""
     parts = [f"{t}/trace={trace}/{_PART}" for t in PARTITIONED]
-    return parts + [f"manifests/{s}/{trace}.json" for s in STAGES]
+    return parts + index.manifest_names(trace)
 
 
 def _digest(data: bytes) -> str:

@@ -53,6 +53,9 @@ __all__ = [
     "process_traces",
     "prune_vanished",
     "raw_files",
+    "say_compacted",
+    "say_removed",
+    "say_up_to_date",
     "simulate_dataset",
     "simulate_runs",
     "unique_traces",
@@ -195,21 +198,11 @@ def process_traces(
         todo = listing[0]
         there = (f for f, st in zip(todo, listing[2], strict=True) if st is not None)
         gone = prune_vanished(dp, there)
-        if progress and gone:
-            print(
-                f"removed the tables of {len(gone)} traces whose file is gone: "
-                f"{', '.join(gone[:5])}{' ...' if len(gone) > 5 else ''}",
-                file=sys.stderr,
-                flush=True,
-            )
+        if progress:
+            say_removed(gone, "file")
         rows, stale, redo = check_index(dp, todo, settings, gone, listing)
-        if progress and len(stale) < len(todo):
-            print(
-                f"{len(todo) - len(stale)} traces up to date (processed index), "
-                f"{len(stale)} to check",
-                file=sys.stderr,
-                flush=True,
-            )
+        if progress:
+            say_up_to_date(len(todo), len(stale))
         t0 = time.perf_counter()
         work = [(dp, f, settings, f in redo) for f in stale]
         results = indexed(parallel_map(trace_task, work, jobs), rows)
@@ -283,14 +276,38 @@ def compact_tables(
     """pipeline.formats.compact.compact with the segment writes on ``jobs`` local processes
     (or ``mapper``); one line on stderr when it committed a version."""
     res = compact.compact(dp, mapper=mapper or local_mapper(jobs))
-    if progress and res.version is not None:
-        print(
-            f"compacted {res.changed} changed traces: version {res.version}, "
-            f"{res.leaves_written} leaves, {res.segments_written} segments written",
-            file=sys.stderr,
-            flush=True,
-        )
+    if progress:
+        say_compacted(res)
     return res
+
+
+def say_removed(gone: list[str], what: str) -> None:
+    """One stderr line for the traces whose input (a ``what``) is gone, if any."""
+    if gone:
+        more = " ..." if len(gone) > 5 else ""
+        _say(
+            f"removed the tables of {len(gone)} traces whose {what} is gone: "
+            f"{', '.join(gone[:5])}{more}"
+        )
+
+
+def say_up_to_date(inputs: int, stale: int) -> None:
+    """One stderr line for the traces the processed index found up to date, if any."""
+    if stale < inputs:
+        _say(f"{inputs - stale} traces up to date (processed index), {stale} to check")
+
+
+def say_compacted(res: compact.Result) -> None:
+    """One stderr line when a compaction committed a version."""
+    if res.version is not None:
+        _say(
+            f"compacted {res.changed} changed traces: version {res.version}, "
+            f"{res.leaves_written} leaves, {res.segments_written} segments written"
+        )
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def simulate_runs(
